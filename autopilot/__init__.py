@@ -1,0 +1,1 @@
+"""The jetpilot autopilot: estimation, control, guidance, modes and the ground-station link."""

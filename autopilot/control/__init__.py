@@ -1,0 +1,1 @@
+"""Discrete-time controllers from the paper and the loops built on them."""

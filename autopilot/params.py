@@ -1,0 +1,147 @@
+"""The parameter table: every tunable a ground station can see and change.
+
+One table, `PARAMETERS`, holds each parameter's name (at most 16 characters,
+ArduPilot-style where ArduPilot has one), unit, range, default and description.
+The README's parameter table is generated from it (`python -m autopilot.params
+--markdown`). Values are floats on the wire (MAV_PARAM_TYPE_REAL32); integral
+parameters are marked so a set to 2.5 is refused rather than rounded.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class ParamSpec:
+    name: str
+    default: float
+    lo: float
+    hi: float
+    unit: str
+    description: str
+    integral: bool = False
+
+    def __post_init__(self) -> None:
+        if len(self.name) > 16 or not self.name.isupper():
+            raise ValueError(f"parameter name {self.name!r} must be upper-case, at most 16 chars")
+        if not self.lo <= self.default <= self.hi:
+            raise ValueError(f"{self.name}: default {self.default} outside [{self.lo}, {self.hi}]")
+
+    def check(self, value: float) -> str | None:
+        """The reason `value` cannot be stored, or None when it can."""
+        if not math.isfinite(value):
+            return f"{self.name}: {value} is not a finite number"
+        if not self.lo <= value <= self.hi:
+            return f"{self.name}: {value:g} outside [{self.lo:g}, {self.hi:g}] {self.unit}".rstrip()
+        if self.integral and value != round(value):
+            return f"{self.name}: {value:g} must be a whole number"
+        return None
+
+
+FORM_POSITIONAL = 0
+FORM_VELOCITY = 1
+
+FS_ACTION_HOLD = 0
+FS_ACTION_RTL = 1
+FS_ACTION_CONTINUE = 2
+
+
+def _p(name: str, default: float, lo: float, hi: float, unit: str, description: str,
+       integral: bool = False) -> ParamSpec:
+    return ParamSpec(name, default, lo, hi, unit, description, integral)
+
+
+PARAMETERS: tuple[ParamSpec, ...] = (
+    # The speed loop: speed error -> throttle (eq. 30 or eq. 37 of the paper).
+    _p("SPD_KP", 0.20, 0.0, 10.0, "1/(m/s)", "Speed loop proportional gain K_pc"),
+    _p("SPD_KI", 0.10, 0.0, 10.0, "1/m", "Speed loop integral gain K_ic"),
+    _p("SPD_KD", 0.0, 0.0, 10.0, "s/(m/s)", "Speed loop derivative gain K_dc"),
+    _p("SPD_FORM", FORM_POSITIONAL, 0, 1, "", "Speed PID form: 0 positional (eq. 30), "
+       "1 velocity (eq. 37)", integral=True),
+    # The heading loop: heading error -> nozzle fraction.
+    _p("HDG_KP", 1.2, 0.0, 20.0, "1/rad", "Heading loop proportional gain K_pc"),
+    _p("HDG_KI", 0.05, 0.0, 20.0, "1/(rad s)", "Heading loop integral gain K_ic"),
+    _p("HDG_KD", 0.3, 0.0, 20.0, "s/rad", "Heading loop derivative gain K_dc"),
+    _p("HDG_FORM", FORM_POSITIONAL, 0, 1, "", "Heading PID form: 0 positional (eq. 30), "
+       "1 velocity (eq. 37)", integral=True),
+    _p("CTRL_TS", 0.03, 0.005, 0.5, "s", "Control sampling period T_s"),
+    # Guidance.
+    _p("WP_RADIUS", 2.0, 0.2, 50.0, "m", "Waypoint acceptance radius"),
+    _p("WP_SPEED", 1.5, 0.1, 10.0, "m/s", "Default mission speed"),
+    # Failsafes and arming.
+    _p("FS_ACTION", FS_ACTION_HOLD, 0, 2, "", "On ground-station loss: 0 HOLD, 1 RTL, "
+       "2 continue AUTO", integral=True),
+    _p("FS_GCS_TIMEOUT", 5.0, 1.0, 120.0, "s", "Ground-station heartbeat timeout"),
+    _p("ARMING_CHECK", 1, 0, 1, "", "Run the pre-arm checks (1) or skip them (0)",
+       integral=True),
+    _p("SYSID_THISMAV", 1, 1, 255, "", "MAVLink system id of this vehicle", integral=True),
+)
+
+
+class Params:
+    """The live values of a parameter table, with change observers.
+
+    `overrides` come from the config file and replace the table's defaults;
+    they are checked like any set, so a bad config fails at start.
+    """
+
+    def __init__(
+        self, specs: Iterable[ParamSpec] = PARAMETERS, overrides: Mapping[str, float] | None = None
+    ) -> None:
+        self._specs = {spec.name: spec for spec in specs}
+        self._names = list(self._specs)
+        self._values = {spec.name: float(spec.default) for spec in self._specs.values()}
+        self._observers: list[Callable[[str, float], None]] = []
+        for name, value in (overrides or {}).items():
+            reason = self.set(name, value)
+            if reason is not None:
+                raise ValueError(reason)
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._values
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    @property
+    def names(self) -> list[str]:
+        """Names in table order; the index of a name is its MAVLink param_index."""
+        return list(self._names)
+
+    def spec(self, name: str) -> ParamSpec:
+        return self._specs[name]
+
+    def index(self, name: str) -> int:
+        return self._names.index(name)
+
+    def set(self, name: str, value: float) -> str | None:
+        """Store `value`, telling the observers; return the reason when it is refused."""
+        spec = self._specs.get(name)
+        if spec is None:
+            return f"{name}: no such parameter"
+        reason = spec.check(float(value))
+        if reason is not None:
+            return reason
+        value = float(value)
+        if self._values[name] != value:
+            self._values[name] = value
+            for observer in self._observers:
+                observer(name, value)
+        return None
+
+    def observe(self, callback: Callable[[str, float], None]) -> None:
+        self._observers.append(callback)
+
+
+def markdown_table(specs: Iterable[ParamSpec] = PARAMETERS) -> str:
+    rows = ["| name | default | range | unit | description |", "|---|---|---|---|---|"]
+    for s in specs:
+        rows.append(f"| `{s.name}` | {s.default:g} | {s.lo:g} .. {s.hi:g} | {s.unit} | "
+                    f"{s.description} |")
+    return "\n".join(rows)
