@@ -49,8 +49,15 @@ FS_ACTION_RTL = 1
 FS_ACTION_CONTINUE = 2
 
 
-def _p(name: str, default: float, lo: float, hi: float, unit: str, description: str,
-       integral: bool = False) -> ParamSpec:
+def _p(
+    name: str,
+    default: float,
+    lo: float,
+    hi: float,
+    unit: str,
+    description: str,
+    integral: bool = False,
+) -> ParamSpec:
     return ParamSpec(name, default, lo, hi, unit, description, integral)
 
 
@@ -59,24 +66,44 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     _p("SPD_KP", 0.20, 0.0, 10.0, "1/(m/s)", "Speed loop proportional gain K_pc"),
     _p("SPD_KI", 0.10, 0.0, 10.0, "1/m", "Speed loop integral gain K_ic"),
     _p("SPD_KD", 0.0, 0.0, 10.0, "s/(m/s)", "Speed loop derivative gain K_dc"),
-    _p("SPD_FORM", FORM_POSITIONAL, 0, 1, "", "Speed PID form: 0 positional (eq. 30), "
-       "1 velocity (eq. 37)", integral=True),
+    _p(
+        "SPD_FORM",
+        FORM_POSITIONAL,
+        0,
+        1,
+        "",
+        "Speed PID form: 0 positional (eq. 30), 1 velocity (eq. 37)",
+        integral=True,
+    ),
     # The heading loop: heading error -> nozzle fraction.
     _p("HDG_KP", 1.2, 0.0, 20.0, "1/rad", "Heading loop proportional gain K_pc"),
     _p("HDG_KI", 0.05, 0.0, 20.0, "1/(rad s)", "Heading loop integral gain K_ic"),
     _p("HDG_KD", 0.3, 0.0, 20.0, "s/rad", "Heading loop derivative gain K_dc"),
-    _p("HDG_FORM", FORM_POSITIONAL, 0, 1, "", "Heading PID form: 0 positional (eq. 30), "
-       "1 velocity (eq. 37)", integral=True),
+    _p(
+        "HDG_FORM",
+        FORM_POSITIONAL,
+        0,
+        1,
+        "",
+        "Heading PID form: 0 positional (eq. 30), 1 velocity (eq. 37)",
+        integral=True,
+    ),
     _p("CTRL_TS", 0.03, 0.005, 0.5, "s", "Control sampling period T_s"),
     # Guidance.
     _p("WP_RADIUS", 2.0, 0.2, 50.0, "m", "Waypoint acceptance radius"),
     _p("WP_SPEED", 1.5, 0.1, 10.0, "m/s", "Default mission speed"),
     # Failsafes and arming.
-    _p("FS_ACTION", FS_ACTION_HOLD, 0, 2, "", "On ground-station loss: 0 HOLD, 1 RTL, "
-       "2 continue AUTO", integral=True),
+    _p(
+        "FS_ACTION",
+        FS_ACTION_HOLD,
+        0,
+        2,
+        "",
+        "On ground-station loss: 0 HOLD, 1 RTL, 2 continue AUTO",
+        integral=True,
+    ),
     _p("FS_GCS_TIMEOUT", 5.0, 1.0, 120.0, "s", "Ground-station heartbeat timeout"),
-    _p("ARMING_CHECK", 1, 0, 1, "", "Run the pre-arm checks (1) or skip them (0)",
-       integral=True),
+    _p("ARMING_CHECK", 1, 0, 1, "", "Run the pre-arm checks (1) or skip them (0)", integral=True),
     _p("SYSID_THISMAV", 1, 1, 255, "", "MAVLink system id of this vehicle", integral=True),
 )
 
@@ -142,6 +169,7 @@ class Params:
 def markdown_table(specs: Iterable[ParamSpec] = PARAMETERS) -> str:
     rows = ["| name | default | range | unit | description |", "|---|---|---|---|---|"]
     for s in specs:
-        rows.append(f"| `{s.name}` | {s.default:g} | {s.lo:g} .. {s.hi:g} | {s.unit} | "
-                    f"{s.description} |")
+        rows.append(
+            f"| `{s.name}` | {s.default:g} | {s.lo:g} .. {s.hi:g} | {s.unit} | {s.description} |"
+        )
     return "\n".join(rows)

@@ -39,7 +39,9 @@ class LocalFrame:
             math.radians((prime_vertical_radius + self.alt0_m) * math.cos(phi)),
         )
 
-    def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float = 0.0) -> tuple[float, float, float]:
+    def to_ned(
+        self, lat_deg: float, lon_deg: float, alt_m: float = 0.0
+    ) -> tuple[float, float, float]:
         dlon = (lon_deg - self.lon0_deg + 180.0) % 360.0 - 180.0
         return (
             (lat_deg - self.lat0_deg) * self._m_per_deg_lat,
