@@ -1,0 +1,292 @@
+"""The paper's two digital PID forms, with what a real controller adds.
+
+`PositionalPID` is eq. (30), the block diagram of Fig. 12: three memory
+elements hold m[n-1], e[n-1] and e[n-2], and
+
+    m[n] = m[n-1] + (K_pc + K_dc/T_s) e[n]
+                  + (K_ic T_s - K_pc - 2 K_dc/T_s) e[n-1]
+                  + (K_dc/T_s) e[n-2].
+
+`VelocityPID` is eq. (37), Fig. 13: proportional and derivative act on the
+measurement c only, the integral on the error (the backward rectangle of
+eq. (11), so it sees the measurement of the previous sample):
+
+    m[n] = m[n-1] + K_ic T_s (R[n] - c[n-1]) - K_pc (c[n] - c[n-1])
+                  - (K_dc/T_s) (c[n] - 2 c[n-1] + c[n-2]),
+
+which is eq. (37) with its terms regrouped as differences, so an angle hook
+can wrap each of them.
+
+Both keep m[n-1] as the state, so three things come for free and are kept
+exact: the stored output is the *limited* output (anti-windup that leaves
+saturation as soon as the increment changes sign), a gain change only changes
+future increments (bumpless), and starting from a given output is just setting
+m[n-1]. With the derivative filter off (the default) and no limits, the update
+is the paper's equation term for term.
+
+Update cost matters (it runs every tick): plain floats, no allocation.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+
+ErrorHook = Callable[[float], float]
+
+
+def wrap_pi(angle: float) -> float:
+    """Wrap an angle to (-pi, pi]."""
+    wrapped = math.remainder(angle, math.tau)
+    return math.pi if wrapped == -math.pi else wrapped
+
+
+def _check_finite(**values: float) -> None:
+    for name, value in values.items():
+        if not isinstance(value, int | float) or not math.isfinite(value):
+            raise ValueError(f"{name} must be a finite number, got {value!r}")
+
+
+class _DiscretePID(ABC):
+    """What both forms share: gains, period, limits, the derivative filter, the state."""
+
+    def __init__(
+        self,
+        kp: float,
+        ki: float,
+        kd: float,
+        ts: float,
+        *,
+        output_limits: tuple[float | None, float | None] = (None, None),
+        derivative_tau_s: float = 0.0,
+        error_hook: ErrorHook | None = None,
+    ) -> None:
+        self._error_hook = error_hook
+        self._lo = -math.inf
+        self._hi = math.inf
+        self.set_output_limits(*output_limits)
+        _check_finite(derivative_tau_s=derivative_tau_s)
+        if derivative_tau_s < 0.0:
+            raise ValueError(f"derivative_tau_s must be >= 0, got {derivative_tau_s}")
+        self._tau = derivative_tau_s
+        self._kp = self._ki = self._kd = self._ts = 0.0
+        self._set_coefficients(kp, ki, kd, ts)
+        self._p = self._i = self._d = 0.0
+        self.reset()
+
+    # --- configuration -------------------------------------------------------------------
+
+    @property
+    def gains(self) -> tuple[float, float, float]:
+        return self._kp, self._ki, self._kd
+
+    @property
+    def ts(self) -> float:
+        return self._ts
+
+    @property
+    def output_limits(self) -> tuple[float, float]:
+        return self._lo, self._hi
+
+    def set_gains(self, kp: float, ki: float, kd: float, ts: float | None = None) -> None:
+        """Change gains (and the period) at run time; the output stays continuous.
+
+        The stored output m[n-1] is kept, so the next output differs from the
+        last by one increment computed with the new gains. The D filter state
+        is rescaled with K_dc so that the derivative does not jump either.
+        """
+        old_kd = self._kd
+        self._set_coefficients(kp, ki, kd, self._ts if ts is None else ts)
+        if old_kd != 0.0:
+            self._d *= self._kd / old_kd
+        else:
+            self._d = 0.0
+
+    def set_output_limits(self, lo: float | None, hi: float | None) -> None:
+        lo_f = -math.inf if lo is None else float(lo)
+        hi_f = math.inf if hi is None else float(hi)
+        if math.isnan(lo_f) or math.isnan(hi_f) or lo_f >= hi_f:
+            raise ValueError(f"output limits must satisfy lo < hi, got ({lo}, {hi})")
+        self._lo, self._hi = lo_f, hi_f
+        if hasattr(self, "_m1"):
+            self._m1 = min(max(self._m1, lo_f), hi_f)
+
+    def _set_coefficients(self, kp: float, ki: float, kd: float, ts: float) -> None:
+        _check_finite(kp=kp, ki=ki, kd=kd, ts=ts)
+        if ts <= 0.0:
+            raise ValueError(f"sampling period ts must be > 0, got {ts}")
+        self._kp, self._ki, self._kd, self._ts = float(kp), float(ki), float(kd), float(ts)
+        self._ki_ts = self._ki * self._ts
+        self._kd_ts = self._kd / self._ts
+        # Eq. (30) coefficients of e[n], e[n-1], e[n-2].
+        self._q0 = self._kp + self._kd_ts
+        self._q1 = self._ki_ts - self._kp - 2.0 * self._kd_ts
+        self._q2 = self._kd_ts
+        # First-order filter on D, discretised by backward Euler: D[n] = a D[n-1] + (1-a) D_raw.
+        self._alpha = self._tau / (self._tau + self._ts) if self._tau > 0.0 else 0.0
+
+    # --- outputs of the last update ------------------------------------------------------
+
+    @property
+    def output(self) -> float:
+        return self._m1
+
+    @property
+    def p_term(self) -> float:
+        return self._p
+
+    @property
+    def i_term(self) -> float:
+        """The integral's share: output minus P and D, so it is the limited integral."""
+        return self._i
+
+    @property
+    def d_term(self) -> float:
+        return self._d
+
+    def _limit(self, m: float) -> float:
+        if m > self._hi:
+            return self._hi
+        if m < self._lo:
+            return self._lo
+        return m
+
+    @abstractmethod
+    def reset(
+        self, output: float = 0.0, setpoint: float | None = None, measurement: float | None = None
+    ) -> None:
+        """Clear the memory elements, or start bumplessly from `output`."""
+
+    @abstractmethod
+    def update(self, setpoint: float, measurement: float) -> float:
+        """One sample: the new (limited) output m[n]."""
+
+
+class PositionalPID(_DiscretePID):
+    """Eq. (29)/(30): the positional form, as the block diagram of Fig. 12."""
+
+    def reset(
+        self, output: float = 0.0, setpoint: float | None = None, measurement: float | None = None
+    ) -> None:
+        """Clear the memory elements, or start bumplessly from `output`.
+
+        With no setpoint and measurement, e[n-1] = e[n-2] = 0 as the paper's
+        causal signals are. With both, the memories hold the present error, so
+        the first update adds only the integral increment to `output`.
+        """
+        _check_finite(output=output)
+        e = 0.0
+        if setpoint is not None and measurement is not None:
+            e = self._error(setpoint, measurement)
+        self._m1 = self._limit(float(output))
+        self._e1 = self._e2 = e
+        self._p = self._kp * e
+        self._d = 0.0
+        self._i = self._m1 - self._p
+
+    def _error(self, setpoint: float, measurement: float) -> float:
+        hook = self._error_hook
+        return setpoint - measurement if hook is None else hook(setpoint - measurement)
+
+    def update(self, setpoint: float, measurement: float) -> float:
+        hook = self._error_hook
+        e = setpoint - measurement if hook is None else hook(setpoint - measurement)
+        e1 = self._e1
+        if self._alpha == 0.0:
+            d = self._kd_ts * (e - e1)
+            m = self._m1 + self._q0 * e + self._q1 * e1 + self._q2 * self._e2
+        else:
+            d = self._alpha * self._d + (1.0 - self._alpha) * self._kd_ts * (e - e1)
+            m = self._m1 + self._kp * (e - e1) + self._ki_ts * e1 + (d - self._d)
+        if m > self._hi:
+            m = self._hi
+        elif m < self._lo:
+            m = self._lo
+        p = self._kp * e
+        self._p, self._d, self._i = p, d, m - p - d
+        self._m1, self._e2, self._e1 = m, e1, e
+        return m
+
+
+class VelocityPID(_DiscretePID):
+    """Eq. (37)/(39): the velocity form, as the block diagram of Fig. 13."""
+
+    def reset(
+        self, output: float = 0.0, setpoint: float | None = None, measurement: float | None = None
+    ) -> None:
+        """Clear the memory elements, or start bumplessly from `output`.
+
+        With a measurement, c[n-1] = c[n-2] = c, so the first update has no
+        proportional or derivative kick; without, they are 0 as in the paper.
+        """
+        _check_finite(output=output)
+        c = 0.0 if measurement is None else float(measurement)
+        self._m1 = self._limit(float(output))
+        self._c1 = self._c2 = c
+        self._p = self._d = 0.0
+        self._i = self._m1
+
+    def update(self, setpoint: float, measurement: float) -> float:
+        hook = self._error_hook
+        c1 = self._c1
+        if hook is None:
+            e_int = setpoint - c1
+            dc = measurement - c1
+            dc1 = c1 - self._c2
+        else:
+            e_int = hook(setpoint - c1)
+            dc = hook(measurement - c1)
+            dc1 = hook(c1 - self._c2)
+        if self._alpha == 0.0:
+            d_step = -self._kd_ts * (dc - dc1)
+            d = self._d + d_step
+        else:
+            # Filter the derivative of the measurement, then difference it: the
+            # velocity form's D increment is the change of the (filtered) D term.
+            d_raw = -self._kd_ts * dc
+            d = self._alpha * self._d + (1.0 - self._alpha) * d_raw
+            d_step = d - self._d
+        m = self._m1 + self._ki_ts * e_int - self._kp * dc + d_step
+        if m > self._hi:
+            m = self._hi
+        elif m < self._lo:
+            m = self._lo
+        self._p = -self._kp * dc
+        self._d = d if self._alpha != 0.0 else -self._kd_ts * dc
+        self._i = m - self._p - self._d
+        self._m1, self._c2, self._c1 = m, c1, measurement
+        return m
+
+
+FORM_POSITIONAL = 0
+FORM_VELOCITY = 1
+
+
+def make_pid(
+    form: int,
+    kp: float,
+    ki: float,
+    kd: float,
+    ts: float,
+    *,
+    output_limits: tuple[float | None, float | None] = (None, None),
+    derivative_tau_s: float = 0.0,
+    error_hook: ErrorHook | None = None,
+) -> PositionalPID | VelocityPID:
+    """A PID of the given form: 0 positional (eq. 30), 1 velocity (eq. 37)."""
+    if form == FORM_POSITIONAL:
+        cls: type[PositionalPID] | type[VelocityPID] = PositionalPID
+    elif form == FORM_VELOCITY:
+        cls = VelocityPID
+    else:
+        raise ValueError(f"PID form must be 0 (positional) or 1 (velocity), got {form!r}")
+    return cls(
+        kp,
+        ki,
+        kd,
+        ts,
+        output_limits=output_limits,
+        derivative_tau_s=derivative_tau_s,
+        error_hook=error_hook,
+    )
