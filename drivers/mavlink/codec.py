@@ -1,0 +1,244 @@
+"""MAVLink 2 framing: an encoder that packs and a parser that never raises on bad input.
+
+Both sit on one pymavlink `MAVLink(file=None)` object each, which holds the
+sequence counter and the signing state; nothing here touches `mavutil`.
+
+The parser works on datagrams by default: whatever is left after the last
+complete packet of a datagram is counted as truncated and dropped, because a UDP
+datagram never continues in the next one. With `stream=True` (TCP, serial) the
+tail is kept for the next call.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from fastcrc import crc16
+from pymavlink.dialects.v20 import ardupilotmega as dialect
+
+from drivers.mavlink.specs import SPECS, MAVLinkMessage, MessageSpec
+
+MAGIC_V2 = 0xFD
+MAGIC_V1 = 0xFE
+HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_HEADER_LEN = 10
+_CRC = struct.Struct("<H")
+_SIGNATURE_LEN = 13
+_IFLAG_SIGNED = 0x01
+_crc = crc16.mcrf4xx
+
+# Reasons a packet is dropped, the keys of ParseStats.bad.
+BAD_PREFIX = "bad_prefix"  # bytes that do not start a packet
+BAD_CRC = "crc"
+UNKNOWN_ID = "unknown_id"
+TRUNCATED = "truncated"
+BAD_FLAGS = "incompat_flags"
+BAD_SIGNATURE = "signature"
+MAVLINK1 = "mavlink1"  # a MAVLink 1 packet: this project speaks MAVLink 2 only
+
+
+@dataclass
+class ParseStats:
+    packets: int = 0
+    bytes: int = 0
+    bad: dict[str, int] = field(default_factory=dict)
+    last_reason: dict[str, str] = field(default_factory=dict)  # a human line per kind
+
+    @property
+    def bad_total(self) -> int:
+        return sum(self.bad.values())
+
+    def count(self, kind: str, reason: str) -> None:
+        self.bad[kind] = self.bad.get(kind, 0) + 1
+        self.last_reason[kind] = reason
+
+
+@dataclass(frozen=True, slots=True)
+class RawPacket:
+    """A framed, CRC-checked packet of a known message, not yet turned into an object."""
+
+    spec: MessageSpec
+    seq: int
+    sysid: int
+    compid: int
+    payload: bytes  # zero-padded to the message's full size
+    buf: bytes  # the packet as received, for logs
+    signed: bool
+
+
+class Encoder:
+    """Packs messages as one system/component, numbering them with a wrapping sequence."""
+
+    def __init__(self, sysid: int, compid: int) -> None:
+        if not (0 < sysid < 256 and 0 <= compid < 256):
+            raise ValueError(f"sysid {sysid} / compid {compid} out of range")
+        self.mav = dialect.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.packets = 0
+
+    @property
+    def sysid(self) -> int:
+        return int(self.mav.srcSystem)
+
+    @property
+    def compid(self) -> int:
+        return int(self.mav.srcComponent)
+
+    @property
+    def seq(self) -> int:
+        return int(self.mav.seq)
+
+    def encode(self, msg: MAVLinkMessage) -> bytes:
+        """Any pymavlink message object, signed if the link signs."""
+        buf: bytes = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        self.packets += 1
+        return buf
+
+    def pack(self, spec: MessageSpec, values: Sequence[Any]) -> bytes:
+        """The fast path: `values` in wire order with arrays flattened (see MessageSpec)."""
+        payload = spec.payload.pack(*values)
+        # MAVLink 2 drops trailing zero bytes of the payload (at least one byte stays).
+        end = len(payload.rstrip(b"\x00")) or 1
+        mav = self.mav
+        signing = mav.signing
+        flags = _IFLAG_SIGNED if signing.sign_outgoing else 0
+        seq = mav.seq
+        mav.seq = (seq + 1) & 0xFF
+        self.packets += 1
+        msgid = spec.msgid
+        header = HEADER_V2.pack(
+            MAGIC_V2, end, flags, 0, seq, mav.srcSystem, mav.srcComponent,
+            msgid & 0xFFFF, msgid >> 16,
+        )  # fmt: skip
+        body = header[1:] + payload[:end]
+        crc = _crc(body + bytes((spec.crc_extra,)))
+        packet = header[:1] + body + _CRC.pack(crc)
+        if flags:
+            packet += _signature(signing, packet)
+        return packet
+
+
+def _signature(signing: Any, packet: bytes) -> bytes:
+    block = struct.pack("<BQ", signing.link_id, signing.timestamp)[:7]
+    digest = hashlib.sha256(signing.secret_key + packet + block).digest()[:6]
+    signing.timestamp += 1
+    return block + digest
+
+
+class Parser:
+    """Splits bytes into messages, counting what it has to drop and why, never raising.
+
+    `feed` returns pymavlink message objects (with header, buffer and CRC set as
+    pymavlink's own decoder sets them); `feed_raw` stops before building the
+    object, for hot paths that unpack the payload themselves.
+    """
+
+    def __init__(self, *, stream: bool = False) -> None:
+        self.mav = dialect.MAVLink(None)  # holds the signing state when a link signs
+        self.stats = ParseStats()
+        self._stream = stream
+        self._tail = b""
+
+    def feed(self, data: bytes) -> list[MAVLinkMessage]:
+        out: list[MAVLinkMessage] = []
+        for raw in self.feed_raw(data):
+            msg = to_message(raw)
+            out.append(msg)
+        return out
+
+    def feed_raw(self, data: bytes) -> list[RawPacket]:
+        stats = self.stats
+        stats.bytes += len(data)
+        if self._tail:
+            data = self._tail + data
+            self._tail = b""
+        out: list[RawPacket] = []
+        n = len(data)
+        i = 0
+        while i < n:
+            magic = data[i]
+            if magic != MAGIC_V2:
+                if magic == MAGIC_V1 and i + 1 < n and i + data[i + 1] + 8 <= n:
+                    stats.count(MAVLINK1, "a MAVLink 1 packet (only MAVLink 2 is spoken)")
+                    i += data[i + 1] + 8
+                    continue
+                j = data.find(MAGIC_V2, i + 1)
+                j = n if j < 0 else j
+                stats.count(BAD_PREFIX, f"{j - i} byte(s) that do not start a MAVLink 2 packet")
+                i = j
+                continue
+            if i + _HEADER_LEN > n:
+                i = self._truncated(data, i, out)
+                break
+            _m, mlen, iflags, _cflags, seq, sysid, compid, lo, hi = HEADER_V2.unpack_from(data, i)
+            signed = iflags & _IFLAG_SIGNED
+            end = i + _HEADER_LEN + mlen + 2 + (_SIGNATURE_LEN if signed else 0)
+            if end > n:
+                i = self._truncated(data, i, out)
+                break
+            if iflags & ~_IFLAG_SIGNED:
+                stats.count(BAD_FLAGS, f"unknown incompat_flags 0x{iflags:02x}")
+                i = end
+                continue
+            msgid = lo | hi << 16
+            spec = SPECS.get(msgid)
+            if spec is None:
+                stats.count(UNKNOWN_ID, f"message id {msgid} is not in the ardupilotmega dialect")
+                i = end
+                continue
+            crc_end = i + _HEADER_LEN + mlen
+            if (
+                _crc(data[i + 1 : crc_end] + bytes((spec.crc_extra,)))
+                != _CRC.unpack_from(data, crc_end)[0]
+            ):
+                stats.count(BAD_CRC, f"bad CRC on a {spec.name} packet")
+                i = end
+                continue
+            buf = data[i:end]
+            if self.mav.signing.secret_key is not None and not self._signature_ok(buf):
+                stats.count(BAD_SIGNATURE, f"bad or missing signature on a {spec.name} packet")
+                i = end
+                continue
+            payload = data[i + _HEADER_LEN : crc_end]
+            if mlen < spec.size:
+                payload += bytes(spec.size - mlen)
+            elif mlen > spec.size:
+                payload = payload[: spec.size]  # fields from a newer dialect we do not know
+            out.append(RawPacket(spec, seq, sysid, compid, payload, buf, bool(signed)))
+            stats.packets += 1
+            i = end
+        return out
+
+    def _truncated(self, data: bytes, i: int, out: list[RawPacket]) -> int:
+        if self._stream:
+            self._tail = data[i:]
+        else:
+            self.stats.count(TRUNCATED, f"a packet cut short after {len(data) - i} byte(s)")
+        return len(data)
+
+    def _signature_ok(self, buf: bytes) -> bool:
+        # pymavlink's decoder keeps the per-stream timestamps that stop replays.
+        try:
+            self.mav.decode(bytearray(buf))
+        except dialect.MAVError:
+            return False
+        return True
+
+
+def to_message(raw: RawPacket) -> MAVLinkMessage:
+    """The pymavlink message object of a raw packet, as pymavlink's decoder builds it."""
+    spec = raw.spec
+    msg = spec.msg_class(*spec.unpack_args(raw.payload))
+    msg._signed = raw.signed
+    msg._msgbuf = bytearray(raw.buf)
+    msg._payload = raw.payload
+    crc_at = len(raw.buf) - 2 - (_SIGNATURE_LEN if raw.signed else 0)
+    msg._crc = _CRC.unpack_from(raw.buf, crc_at)[0]
+    msg._header = dialect.MAVLink_header(
+        spec.msgid, raw.buf[2], raw.buf[3], raw.buf[1], raw.seq, raw.sysid, raw.compid
+    )
+    return msg
