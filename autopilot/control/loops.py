@@ -1,0 +1,303 @@
+"""The two loops of the paper's Fig. 2 on the digital PIDs, and what a waterjet needs.
+
+Speed loop (Fig. 2a): speed setpoint - speed along the bow -> PID -> throttle,
+plus a linear feed-forward (CRUISE_THROTTLE at CRUISE_SPEED: thrust grows with
+rpm^2 and hull drag with speed^2, so speed is about proportional to rpm, and
+rpm to throttle). With RPM_LOOP_ENABLE and an rpm measurement the same output
+becomes an RPM setpoint for an inner PI (the appendix's PI speed regulation).
+
+Heading loop (Fig. 2b): wrapped heading error -> PID -> nozzle fraction,
+limited to NOZZLE_MAX and slewed at NOZZLE_SLEW.
+
+Waterjet facts handled here: no thrust, no steering, so the throttle never
+falls below STEER_MIN_THR while the heading error exceeds STEER_ERR_DEG; and
+with the bucket down (astern) the nozzle's yaw moment reverses, so the nozzle
+command is flipped and heading control keeps its sign of effect.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from autopilot.control.pid import ErrorHook, PositionalPID, VelocityPID, make_pid, wrap_pi
+from autopilot.params import Params
+from autopilot.types import NavState, Setpoint
+from drivers.samples import ActuatorCommand
+
+AnyPID = PositionalPID | VelocityPID
+
+_SPEED_PARAMS = frozenset({"SPD_KP", "SPD_KI", "SPD_KD", "SPD_FORM"})
+_HEADING_PARAMS = frozenset({"HDG_KP", "HDG_KI", "HDG_KD", "HDG_FORM"})
+_RPM_PARAMS = frozenset({"RPM_KP", "RPM_KI"})
+
+
+@dataclass(frozen=True, slots=True)
+class LoopTerms:
+    """One loop's last step, as PID_TUNING reports it (desired, achieved, FF, P, I, D)."""
+
+    desired: float
+    achieved: float
+    ff: float
+    p: float
+    i: float
+    d: float
+    output: float
+
+
+_IDLE_TERMS = LoopTerms(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def speed_along_bow(nav: NavState) -> float:
+    """The velocity's component along the bow: negative when moving astern."""
+    return nav.vel_north_mps * math.cos(nav.yaw_rad) + nav.vel_east_mps * math.sin(nav.yaw_rad)
+
+
+def _replace_form(
+    old: AnyPID,
+    form: int,
+    gains: tuple[float, float, float],
+    ts: float,
+    last: tuple[float, float] | None,
+    hook: ErrorHook | None = None,
+) -> AnyPID:
+    """A PID of `form` that starts where `old` left off (bumpless form switch).
+
+    `last` is the (setpoint, measurement) of the last update, so the new PID's
+    memories hold the present error and its first step has no P or D kick.
+    """
+    lo, hi = old.output_limits
+    new = make_pid(
+        form,
+        *gains,
+        ts,
+        output_limits=(None if math.isinf(lo) else lo, None if math.isinf(hi) else hi),
+        error_hook=hook,
+    )
+    if last is None:
+        new.reset(output=old.output)
+    else:
+        new.reset(output=old.output, setpoint=last[0], measurement=last[1])
+    return new
+
+
+class Controllers:
+    """Speed, heading and RPM loops; `update` is one control tick.
+
+    Reads its gains from `params` and follows their changes live: gains and
+    the period through `set_gains` (bumpless), a form change by handing the
+    last output to a PID of the other form. Call `reset(from_command)` when an
+    automatic mode takes over from MANUAL so the first output equals it.
+    """
+
+    def __init__(self, params: Params) -> None:
+        self._params = params
+        ts = params["CTRL_TS"]
+        self._speed = make_pid(
+            int(params["SPD_FORM"]), *self._gains("SPD"), ts, output_limits=(-1.0, 1.0)
+        )
+        nozzle_max = params["NOZZLE_MAX"]
+        self._heading = make_pid(
+            int(params["HDG_FORM"]),
+            *self._gains("HDG"),
+            ts,
+            output_limits=(-nozzle_max, nozzle_max),
+            error_hook=wrap_pi,
+        )
+        self._rpm = make_pid(
+            1, params["RPM_KP"], params["RPM_KI"], 0.0, ts, output_limits=(-1.0, 1.0)
+        )
+        self._nozzle = 0.0
+        self._last_time_usec: int | None = None
+        self._pending: ActuatorCommand | None = None
+        self._active = False  # False after idle/reset: the next tick starts the PIDs bumplessly
+        self._astern = False
+        self._heading_active = False
+        self._rpm_active = False
+        self._speed_last: tuple[float, float] | None = None
+        self._heading_last: tuple[float, float] | None = None
+        self.speed_terms = _IDLE_TERMS
+        self.heading_terms = _IDLE_TERMS
+        self.rpm_terms = _IDLE_TERMS
+        params.observe(self.on_param)
+
+    # --- parameters ----------------------------------------------------------------------
+
+    def _gains(self, prefix: str) -> tuple[float, float, float]:
+        p = self._params
+        return p[f"{prefix}_KP"], p[f"{prefix}_KI"], p[f"{prefix}_KD"]
+
+    def on_param(self, name: str, value: float) -> None:
+        """The params hook: apply a changed gain, form, period or limit at once."""
+        p = self._params
+        ts = p["CTRL_TS"]
+        if name in _SPEED_PARAMS:
+            if int(p["SPD_FORM"]) != self._form(self._speed):
+                self._speed = _replace_form(
+                    self._speed, int(p["SPD_FORM"]), self._gains("SPD"), ts, self._speed_last
+                )
+            else:
+                self._speed.set_gains(*self._gains("SPD"))
+        elif name in _HEADING_PARAMS:
+            if int(p["HDG_FORM"]) != self._form(self._heading):
+                self._heading = _replace_form(
+                    self._heading,
+                    int(p["HDG_FORM"]),
+                    self._gains("HDG"),
+                    ts,
+                    self._heading_last,
+                    wrap_pi,
+                )
+            else:
+                self._heading.set_gains(*self._gains("HDG"))
+        elif name in _RPM_PARAMS:
+            self._rpm.set_gains(p["RPM_KP"], p["RPM_KI"], 0.0)
+        elif name == "CTRL_TS":
+            for pid in (self._speed, self._heading, self._rpm):
+                kp, ki, kd = pid.gains
+                pid.set_gains(kp, ki, kd, ts)
+        elif name == "NOZZLE_MAX":
+            self._heading.set_output_limits(-value, value)
+
+    @staticmethod
+    def _form(pid: AnyPID) -> int:
+        return 1 if isinstance(pid, VelocityPID) else 0
+
+    @property
+    def speed_pid(self) -> AnyPID:
+        return self._speed
+
+    @property
+    def heading_pid(self) -> AnyPID:
+        return self._heading
+
+    # --- the tick --------------------------------------------------------------------------
+
+    def reset(self, from_command: ActuatorCommand | None = None) -> None:
+        """Start again; with `from_command`, the next output continues from it (bumpless)."""
+        self._pending = from_command
+        self._active = False
+        self._heading_active = False
+        self._rpm_active = False
+        if from_command is not None:
+            self._nozzle = from_command.nozzle
+            self._astern = from_command.bucket >= 0.5
+
+    def feed_forward(self, speed_mps: float) -> float:
+        p = self._params
+        return min(1.0, p["CRUISE_THROTTLE"] * abs(speed_mps) / p["CRUISE_SPEED"])
+
+    def idle(self, time_usec: int) -> ActuatorCommand:
+        """Motor off, nozzle centred, bucket up; the loops restart from zero afterwards."""
+        self._last_time_usec = time_usec
+        self._nozzle = 0.0
+        self._astern = False
+        self.reset(None)
+        self.speed_terms = self.heading_terms = self.rpm_terms = _IDLE_TERMS
+        return ActuatorCommand(time_usec, 0.0, 0.0, 0.0)
+
+    def update(
+        self, nav: NavState, setpoint: Setpoint, rpm: float | None, time_usec: int
+    ) -> ActuatorCommand:
+        if setpoint.idle:
+            return self.idle(time_usec)
+        p = self._params
+        dt = p["CTRL_TS"]
+        if self._last_time_usec is not None and time_usec > self._last_time_usec:
+            dt = (time_usec - self._last_time_usec) * 1e-6
+        self._last_time_usec = time_usec
+
+        astern = setpoint.speed_mps < 0.0
+        # Speed in the direction of travel wanted, so the same loop drives ahead and astern.
+        speed_sp = abs(setpoint.speed_mps)
+        measured = -speed_along_bow(nav) if astern else speed_along_bow(nav)
+        ff = self.feed_forward(speed_sp)
+        # The PID's range is what is left of the motor's 0..1 after the feed-forward, so
+        # its integral cannot wind up against either end.
+        self._speed.set_output_limits(-ff, 1.0 - ff)
+        if not self._active or astern != self._astern:
+            if not self._active and self._pending is not None:
+                start = self._pending.throttle - ff
+            elif not self._active:
+                start = 0.0
+            else:
+                start = self._speed.output
+            self._speed.reset(output=start, setpoint=speed_sp, measurement=measured)
+            self._active = True
+        demand = min(1.0, max(0.0, ff + self._speed.update(speed_sp, measured)))
+        self._speed_last = (speed_sp, measured)
+        self.speed_terms = LoopTerms(
+            speed_sp,
+            measured,
+            ff,
+            self._speed.p_term,
+            self._speed.i_term,
+            self._speed.d_term,
+            demand,
+        )
+        throttle = self._throttle_from_demand(demand, rpm)
+
+        nozzle_wanted = 0.0
+        if setpoint.yaw_rad is None:
+            self._heading_active = False
+            self._heading_last = None
+            self.heading_terms = _IDLE_TERMS
+        else:
+            heading_error = wrap_pi(setpoint.yaw_rad - nav.yaw_rad)
+            if abs(heading_error) > math.radians(p["STEER_ERR_DEG"]):
+                throttle = max(throttle, p["STEER_MIN_THR"])
+            if not self._heading_active or astern != self._astern:
+                # The loop's output is the yaw effect wanted; the nozzle is its sign-flipped
+                # image astern, so a bucket change carries the same effect over.
+                start = -self._nozzle if self._astern else self._nozzle
+                if self._heading_active:
+                    start = self._heading.output
+                self._heading.reset(
+                    output=start, setpoint=setpoint.yaw_rad, measurement=nav.yaw_rad
+                )
+                self._heading_active = True
+            effect = self._heading.update(setpoint.yaw_rad, nav.yaw_rad)
+            self._heading_last = (setpoint.yaw_rad, nav.yaw_rad)
+            nozzle_wanted = -effect if astern else effect
+            self.heading_terms = LoopTerms(
+                setpoint.yaw_rad,
+                nav.yaw_rad,
+                0.0,
+                self._heading.p_term,
+                self._heading.i_term,
+                self._heading.d_term,
+                effect,
+            )
+        self._astern = astern
+        step = p["NOZZLE_SLEW"] * dt
+        self._nozzle += min(step, max(-step, nozzle_wanted - self._nozzle))
+        self._pending = None
+        return ActuatorCommand(time_usec, throttle, self._nozzle, 1.0 if astern else 0.0)
+
+    def _throttle_from_demand(self, demand: float, rpm: float | None) -> float:
+        """The motor command: `demand` itself, or through the RPM PI when enabled and measured."""
+        p = self._params
+        if not (p["RPM_LOOP_ENABLE"] and rpm is not None and math.isfinite(rpm)):
+            self._rpm_active = False
+            self.rpm_terms = _IDLE_TERMS
+            return demand
+        rpm_max = p["RPM_MAX"]
+        rpm_sp_frac = demand
+        rpm_frac = rpm / rpm_max
+        # The demand is the open-loop throttle for that rpm; the PI trims what load changes.
+        self._rpm.set_output_limits(-demand, 1.0 - demand)
+        if not self._rpm_active:
+            self._rpm.reset(output=0.0, setpoint=rpm_sp_frac, measurement=rpm_frac)
+            self._rpm_active = True
+        trim = self._rpm.update(rpm_sp_frac, rpm_frac)
+        throttle = min(1.0, max(0.0, demand + trim))
+        self.rpm_terms = LoopTerms(
+            rpm_sp_frac * rpm_max,
+            rpm,
+            demand,
+            self._rpm.p_term,
+            self._rpm.i_term,
+            self._rpm.d_term,
+            throttle,
+        )
+        return throttle
