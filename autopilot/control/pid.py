@@ -63,6 +63,7 @@ class _DiscretePID(ABC):
         error_hook: ErrorHook | None = None,
     ) -> None:
         self._error_hook = error_hook
+        self._m1 = 0.0
         self._lo = -math.inf
         self._hi = math.inf
         self.set_output_limits(*output_limits)
@@ -109,8 +110,7 @@ class _DiscretePID(ABC):
         if math.isnan(lo_f) or math.isnan(hi_f) or lo_f >= hi_f:
             raise ValueError(f"output limits must satisfy lo < hi, got ({lo}, {hi})")
         self._lo, self._hi = lo_f, hi_f
-        if hasattr(self, "_m1"):
-            self._m1 = min(max(self._m1, lo_f), hi_f)
+        self._m1 = min(max(self._m1, lo_f), hi_f)
 
     def _set_coefficients(self, kp: float, ki: float, kd: float, ts: float) -> None:
         _check_finite(kp=kp, ki=ki, kd=kd, ts=ts)
@@ -197,15 +197,20 @@ class PositionalPID(_DiscretePID):
             d = self._kd_ts * (e - e1)
             m = self._m1 + self._q0 * e + self._q1 * e1 + self._q2 * self._e2
         else:
-            d = self._alpha * self._d + (1.0 - self._alpha) * self._kd_ts * (e - e1)
-            m = self._m1 + self._kp * (e - e1) + self._ki_ts * e1 + (d - self._d)
+            d_prev = self._d
+            d = self._alpha * d_prev + (1.0 - self._alpha) * self._kd_ts * (e - e1)
+            m = self._m1 + self._kp * (e - e1) + self._ki_ts * e1 + (d - d_prev)
         if m > self._hi:
             m = self._hi
         elif m < self._lo:
             m = self._lo
         p = self._kp * e
-        self._p, self._d, self._i = p, d, m - p - d
-        self._m1, self._e2, self._e1 = m, e1, e
+        self._p = p
+        self._d = d
+        self._i = m - p - d
+        self._m1 = m
+        self._e2 = e1
+        self._e1 = e
         return m
 
 
@@ -219,43 +224,41 @@ class VelocityPID(_DiscretePID):
 
         With a measurement, c[n-1] = c[n-2] = c, so the first update has no
         proportional or derivative kick; without, they are 0 as in the paper.
+        (c[n-2] lives on as the D term of the last update, zero here.)
         """
         _check_finite(output=output)
         c = 0.0 if measurement is None else float(measurement)
         self._m1 = self._limit(float(output))
-        self._c1 = self._c2 = c
+        self._c1 = c
         self._p = self._d = 0.0
         self._i = self._m1
 
     def update(self, setpoint: float, measurement: float) -> float:
-        hook = self._error_hook
         c1 = self._c1
+        hook = self._error_hook
         if hook is None:
             e_int = setpoint - c1
             dc = measurement - c1
-            dc1 = c1 - self._c2
         else:
             e_int = hook(setpoint - c1)
             dc = hook(measurement - c1)
-            dc1 = hook(c1 - self._c2)
-        if self._alpha == 0.0:
-            d_step = -self._kd_ts * (dc - dc1)
-            d = self._d + d_step
-        else:
-            # Filter the derivative of the measurement, then difference it: the
-            # velocity form's D increment is the change of the (filtered) D term.
-            d_raw = -self._kd_ts * dc
-            d = self._alpha * self._d + (1.0 - self._alpha) * d_raw
-            d_step = d - self._d
-        m = self._m1 + self._ki_ts * e_int - self._kp * dc + d_step
+        # D is kept as a term, not rebuilt from c[n-2]: with the filter off,
+        # d[n] - d[n-1] = -(K_dc/T_s)(c[n] - 2c[n-1] + c[n-2]) exactly as eq. (37).
+        d_prev = self._d
+        d = -self._kd_ts * dc
+        if self._alpha != 0.0:
+            d = self._alpha * d_prev + (1.0 - self._alpha) * d
+        p = -self._kp * dc
+        m = self._m1 + self._ki_ts * e_int + p + d - d_prev
         if m > self._hi:
             m = self._hi
         elif m < self._lo:
             m = self._lo
-        self._p = -self._kp * dc
-        self._d = d if self._alpha != 0.0 else -self._kd_ts * dc
-        self._i = m - self._p - self._d
-        self._m1, self._c2, self._c1 = m, c1, measurement
+        self._p = p
+        self._d = d
+        self._i = m - p - d
+        self._m1 = m
+        self._c1 = measurement
         return m
 
 
