@@ -1,0 +1,157 @@
+"""Failsafes: what the vehicle does when a link, a sensor or the control loop fails.
+
+Each failsafe latches: when its cause appears it acts and says so once (a
+STATUSTEXT line), when the cause goes away it says so once and clears. Like
+ArduPilot, clearing never switches the mode back; the operator does.
+
+- gcs: no ground-station heartbeat for FS_GCS_TIMEOUT, only after one was
+  seen and only while armed. FS_ACTION 0 HOLD, 1 RTL (HOLD if RTL is
+  impossible), 2 continue in AUTO (HOLD in any other mode).
+- position: GPS silent past FS_GPS_TIMEOUT, no 3D fix, or the estimator
+  unhealthy: HOLD in the modes that need a position. Enforced while active,
+  so entering such a mode again falls back to HOLD (said each time).
+- imu: IMU silent past FS_IMU_TIMEOUT (after it was heard): HOLD in any
+  automatic mode; the estimate cannot be trusted.
+- mag: magnetometer silent past FS_MAG_TIMEOUT: reported only; the
+  estimator coasts on the gyro and reports its own health.
+- overrun: FS_OVERRUN_N control ticks in a row overran: safe outputs
+  (throttle 0, nozzle 0, bucket 0) and HOLD, until a tick keeps its deadline.
+"""
+
+from __future__ import annotations
+
+from autopilot.arming import GPS_FIX_3D, SensorWatch
+from autopilot.modes import AUTO, HOLD, MANUAL_MODES, POSITION_MODES, RTL, ModeMachine, mode_name
+from autopilot.params import FS_ACTION_CONTINUE, FS_ACTION_RTL, Params
+from autopilot.types import NavState
+from drivers.samples import ActuatorCommand
+
+FAILSAFES = ("gcs", "position", "imu", "mag", "overrun")
+
+
+class Failsafes:
+    def __init__(self, params: Params) -> None:
+        self._params = params
+        self.active: dict[str, bool] = dict.fromkeys(FAILSAFES, False)
+        self._gcs_usec: int | None = None
+        self._overruns = 0
+
+    def note_gcs_heartbeat(self, time_usec: int) -> None:
+        self._gcs_usec = time_usec
+
+    def note_tick(self, overran: bool) -> None:
+        """One control tick finished: did it miss its deadline?"""
+        self._overruns = self._overruns + 1 if overran else 0
+
+    @property
+    def safe_outputs(self) -> bool:
+        return self.active["overrun"]
+
+    def apply(self, command: ActuatorCommand) -> ActuatorCommand:
+        """The command to send: safe outputs while the overrun failsafe holds."""
+        if self.safe_outputs:
+            return ActuatorCommand(command.time_usec, 0.0, 0.0, 0.0)
+        return command
+
+    def update(
+        self, machine: ModeMachine, nav: NavState | None, sensors: SensorWatch, time_usec: int
+    ) -> list[str]:
+        """Check every failsafe, act on the machine, return the messages to send."""
+        p = self._params
+        out: list[str] = []
+
+        gcs_silent = None if self._gcs_usec is None else (time_usec - self._gcs_usec) * 1e-6
+        gcs_lost = gcs_silent is not None and gcs_silent > p["FS_GCS_TIMEOUT"]
+        if gcs_lost and machine.armed and not self.active["gcs"]:
+            self.active["gcs"] = True
+            out.append(
+                f"Failsafe: GCS lost for {gcs_silent:.1f} s, {self._gcs_action(machine, nav)}"
+            )
+        elif not gcs_lost and self.active["gcs"]:
+            self.active["gcs"] = False
+            out.append("Failsafe cleared: GCS heartbeat back")
+
+        cause = self._position_cause(nav, sensors, time_usec)
+        if cause is not None:
+            if not self.active["position"]:
+                self.active["position"] = True
+                action = self._hold_if(machine, nav, machine.mode in POSITION_MODES)
+                out.append(
+                    f"Failsafe: {cause}, {action or 'no action in ' + mode_name(machine.mode)}"
+                )
+            elif machine.mode in POSITION_MODES:
+                out.append(f"Failsafe: {cause}, {self._hold_if(machine, nav, True)}")
+        elif self.active["position"]:
+            self.active["position"] = False
+            out.append("Failsafe cleared: position estimate back")
+
+        imu_silent = sensors.silent_s("imu", time_usec)
+        if imu_silent is not None and imu_silent > p["FS_IMU_TIMEOUT"]:
+            if not self.active["imu"]:
+                self.active["imu"] = True
+                automatic = machine.mode not in MANUAL_MODES
+                action = self._hold_if(machine, nav, automatic)
+                reason = f"Failsafe: IMU silent for {imu_silent:.2f} s"
+                out.append(f"{reason}, {action or 'no action in ' + mode_name(machine.mode)}")
+        elif self.active["imu"]:
+            self.active["imu"] = False
+            out.append("Failsafe cleared: IMU data back")
+
+        mag_silent = sensors.silent_s("mag", time_usec)
+        if mag_silent is not None and mag_silent > p["FS_MAG_TIMEOUT"]:
+            if not self.active["mag"]:
+                self.active["mag"] = True
+                out.append(f"Failsafe: compass silent for {mag_silent:.1f} s, heading from gyro")
+        elif self.active["mag"]:
+            self.active["mag"] = False
+            out.append("Failsafe cleared: compass data back")
+
+        if self._overruns >= p["FS_OVERRUN_N"]:
+            if not self.active["overrun"]:
+                self.active["overrun"] = True
+                action = self._hold_if(machine, nav, True) or "HOLD"
+                out.append(
+                    f"Failsafe: {self._overruns} control ticks overran, safe outputs, {action}"
+                )
+        elif self.active["overrun"]:
+            self.active["overrun"] = False
+            out.append("Failsafe cleared: control loop on time")
+        return out
+
+    def _position_cause(
+        self, nav: NavState | None, sensors: SensorWatch, time_usec: int
+    ) -> str | None:
+        gps_silent = sensors.silent_s("gps", time_usec)
+        if gps_silent is not None and gps_silent > self._params["FS_GPS_TIMEOUT"]:
+            return f"GPS silent for {gps_silent:.1f} s"
+        if gps_silent is not None and sensors.gps_fix_type < GPS_FIX_3D:
+            return f"GPS lost its fix (type {sensors.gps_fix_type})"
+        if nav is not None and not nav.healthy:
+            return "estimator unhealthy"
+        return None
+
+    def _hold_if(self, machine: ModeMachine, nav: NavState | None, condition: bool) -> str:
+        """Switch to HOLD when `condition`; what was done, or "" when nothing."""
+        if not condition:
+            return ""
+        if machine.mode == HOLD:
+            return "already in HOLD"
+        before = mode_name(machine.mode)
+        reason = machine.set_mode(HOLD, nav)
+        if reason is not None:  # HOLD needs nothing, so this is a bug
+            raise RuntimeError(f"failsafe could not enter HOLD: {reason}")
+        return f"{before} -> HOLD"
+
+    def _gcs_action(self, machine: ModeMachine, nav: NavState | None) -> str:
+        action = int(self._params["FS_ACTION"])
+        if action == FS_ACTION_CONTINUE and machine.mode == AUTO:
+            return "continuing AUTO"
+        if action == FS_ACTION_RTL:
+            if machine.mode == RTL:
+                return "already in RTL"
+            before = mode_name(machine.mode)
+            refused = machine.set_mode(RTL, nav)
+            if refused is None:
+                return f"{before} -> RTL"
+            return f"RTL refused ({refused}), {self._hold_if(machine, nav, True)}"
+        return self._hold_if(machine, nav, True)
