@@ -52,8 +52,10 @@ def parse_url(text: str, supported: tuple[str, ...] = UDP_SCHEMES) -> Connection
                 f"{text!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, tcpin:HOST:PORT, "
                 "tcp:HOST:PORT or DEVICE:BAUD"
             )
-        if not port_text.isdigit() or not 0 < int(port_text) < 65536:
-            raise LinkError(f"{text!r}: port must be 1..65535, got {port_text!r}")
+        # Port 0 asks the OS for a free port, which only makes sense when listening.
+        lowest = 0 if scheme in ("udpin", "tcpin") else 1
+        if not port_text.isdigit() or not lowest <= int(port_text) < 65536:
+            raise LinkError(f"{text!r}: port must be {lowest}..65535, got {port_text!r}")
         if not host:
             raise LinkError(f"{text!r}: missing host")
         url = ConnectionUrl(scheme, host=host, port=int(port_text))
@@ -95,11 +97,11 @@ class UdpEndpoint(asyncio.DatagramProtocol):
         endpoint = cls(url, queue_size)
         try:
             if url.scheme == "udpin":
-                await loop.create_datagram_endpoint(
+                transport, _ = await loop.create_datagram_endpoint(
                     lambda: endpoint, local_addr=(url.host, url.port)
                 )
             else:
-                await loop.create_datagram_endpoint(
+                transport, _ = await loop.create_datagram_endpoint(
                     lambda: endpoint, remote_addr=(url.host, url.port)
                 )
                 endpoint.peer = (url.host, url.port)
@@ -107,6 +109,8 @@ class UdpEndpoint(asyncio.DatagramProtocol):
             raise LinkError(f"{url}: cannot resolve {url.host!r}: {exc.strerror}") from None
         except OSError as exc:
             raise LinkError(f"{url}: cannot bind or connect: {exc.strerror or exc}") from None
+        # connection_made runs on the next loop turn; the endpoint is usable now.
+        endpoint._transport = transport
         return endpoint
 
     @property

@@ -1,0 +1,248 @@
+"""`python -m sitl`: the simulated boat on a UDP link, in lockstep or in (sped-up) real time.
+
+Exit codes: 0 done or stopped by SIGINT/SIGTERM; 1 the peer went silent in
+lockstep; 2 bad arguments, an invalid config or scenario, a port that cannot be
+bound. User errors print one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import math
+import signal
+import sys
+from collections.abc import Sequence
+from contextlib import ExitStack
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NoReturn, TextIO
+
+from drivers.tomlconfig import ConfigError, from_dict, read_toml
+from drivers.udp import LinkError, UdpEndpoint, parse_url
+from sitl.config import EnvironmentConfig, load_boat_config
+from sitl.link import LinkOptions, PeerSilent, SimLink
+from sitl.world import Fault, Home, World, truth_csv_header, truth_csv_row
+
+DEFAULT_CONNECT = "udpout:127.0.0.1:14560"
+DEFAULT_HOME = Home(lat_deg=37.9838, lon_deg=23.7275, heading_deg=0.0)
+FAULT_KINDS = ("gps_outage", "mag_outage", "imu_outage", "gcs_link_loss")
+
+
+class UsageError(Exception):
+    """Bad arguments or files from the user; one line."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    seed: int | None
+    duration_s: float | None
+    home: Home
+    environment: EnvironmentConfig | None
+    faults: tuple[Fault, ...]
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """The keys of a scenario file the simulator uses ([[mission]] is the autopilot's)."""
+    data = read_toml(path)
+
+    def fail(message: str) -> NoReturn:
+        raise ConfigError(f"{path}: {message}")
+
+    seed = data.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        fail(f"seed: must be a non-negative integer, got {seed!r}")
+    duration = data.get("duration_s")
+    if duration is not None and not _positive_number(duration):
+        fail(f"duration_s: must be a positive number, got {duration!r}")
+    home = DEFAULT_HOME
+    if "home" in data:
+        table = data["home"]
+        if not isinstance(table, dict):
+            fail("home: must be a table")
+        unknown = sorted(set(table) - {"lat_deg", "lon_deg", "heading_deg", "alt_m"})
+        if unknown:
+            fail(f"home.{unknown[0]}: unknown key")
+        for key, lo, hi in (
+            ("lat_deg", -89.9, 89.9),
+            ("lon_deg", -180.0, 180.0),
+            ("heading_deg", -360.0, 360.0),
+            ("alt_m", -500.0, 9000.0),
+        ):
+            value = table.get(key)
+            if value is None and key in ("lat_deg", "lon_deg"):
+                fail(f"home.{key}: missing")
+            if value is not None and not (_number(value) and lo <= value <= hi):
+                fail(f"home.{key}: must be a number in [{lo}, {hi}], got {value!r}")
+        home = Home(**{k: float(v) for k, v in table.items()})
+    environment = None
+    if "environment" in data:
+        try:
+            environment = from_dict(EnvironmentConfig, data["environment"], "environment")
+        except ConfigError as exc:
+            fail(str(exc))
+    faults = []
+    raw_faults = data.get("faults", [])
+    if not isinstance(raw_faults, list):
+        fail("faults: must be an array of tables ([[faults]])")
+    for i, item in enumerate(raw_faults):
+        where = f"faults[{i}]"
+        if not isinstance(item, dict):
+            fail(f"{where}: must be a table")
+        unknown = sorted(set(item) - {"kind", "start_s", "duration_s"})
+        if unknown:
+            fail(f"{where}.{unknown[0]}: unknown key")
+        if item.get("kind") not in FAULT_KINDS:
+            fail(f"{where}.kind: must be one of {', '.join(FAULT_KINDS)}, got {item.get('kind')!r}")
+        for key in ("start_s", "duration_s"):
+            if not (_number(item.get(key)) and item[key] >= 0):
+                fail(f"{where}.{key}: must be a number >= 0, got {item.get(key)!r}")
+        faults.append(Fault(item["kind"], float(item["start_s"]), float(item["duration_s"])))
+    return Scenario(seed, None if duration is None else float(duration), home, environment,
+                    tuple(faults))  # fmt: skip
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _positive_number(value: Any) -> bool:
+    return _number(value) and value > 0
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="python -m sitl",
+        description="Simulated twin-waterjet boat, talking HIL MAVLink over UDP to the autopilot.",
+    )
+    p.add_argument("--config", metavar="FILE", help="boat TOML (default: configs/boat.toml)")
+    p.add_argument("--connect", metavar="URL", default=DEFAULT_CONNECT,
+                   help=f"udpout:HOST:PORT sends to a listening autopilot, udpin:HOST:PORT "
+                        f"listens for it (default {DEFAULT_CONNECT})")  # fmt: skip
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--speedup", metavar="X", type=float,
+                      help="real time times X on a drift-free schedule, with the latest "
+                           "command heard (default: real time, X = 1)")  # fmt: skip
+    pace.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="wait for the answer to each frame before stepping on",
+    )
+    p.add_argument(
+        "--seed",
+        metavar="N",
+        type=int,
+        help="seed of the simulator's random numbers (default: scenario's, else 0)",
+    )
+    p.add_argument("--duration", metavar="S", type=float,
+                   help="stop after S simulated seconds (default: scenario's, else run until "
+                        "stopped)")  # fmt: skip
+    p.add_argument(
+        "--truth", metavar="FILE.csv", help="write the true state at every physics step to this CSV"
+    )
+    p.add_argument("--scenario", metavar="FILE.toml",
+                   help="take seed, duration_s, [home], [environment] and [[faults]] from a "
+                        "scenario file (flags given here win)")  # fmt: skip
+    p.add_argument(
+        "--retry-ms",
+        metavar="MS",
+        type=float,
+        default=75.0,
+        help="lockstep: resend a frame unanswered for this long (default 75)",
+    )
+    p.add_argument("--peer-timeout", metavar="S", type=float, default=5.0,
+                   help="lockstep: give up, exit 1, when the peer is silent this long "
+                        "(default 5)")  # fmt: skip
+    p.add_argument("--startup-timeout", metavar="S", type=float, default=60.0,
+                   help="lockstep: how long to resend the first frame waiting for a peer "
+                        "(default 60)")  # fmt: skip
+    p.add_argument(
+        "--sysid",
+        metavar="N",
+        type=int,
+        default=1,
+        help="MAVLink system id of the simulator's packets (default 1)",
+    )
+    return p
+
+
+def main(argv: Sequence[str] | None = None, out: TextIO | None = None) -> int:
+    out = out if out is not None else sys.stdout
+    try:
+        args = build_parser().parse_args(argv)
+        return asyncio.run(_run(args, out))
+    except (UsageError, ConfigError, LinkError) as exc:
+        print(f"sitl: error: {exc}", file=sys.stderr)
+        return 2
+    except PeerSilent as exc:
+        print(str(exc), file=sys.stderr)
+        return 1
+
+
+async def _run(args: argparse.Namespace, out: TextIO) -> int:
+    for name, value, lo in (("--speedup", args.speedup, 0.0), ("--duration", args.duration, 0.0),
+                            ("--retry-ms", args.retry_ms, 0.0),
+                            ("--peer-timeout", args.peer_timeout, 0.0),
+                            ("--startup-timeout", args.startup_timeout, 0.0)):  # fmt: skip
+        if value is not None and not (math.isfinite(value) and value > lo):
+            raise UsageError(f"{name}: must be a positive number, got {value}")
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed: must be >= 0, got {args.seed}")
+    if not 0 < args.sysid < 256:
+        raise UsageError(f"--sysid: must be 1..255, got {args.sysid}")
+    url = parse_url(args.connect)
+    config = load_boat_config(args.config)
+    scenario = load_scenario(args.scenario) if args.scenario else None
+    seed = args.seed if args.seed is not None else (scenario.seed if scenario and scenario.seed
+                                                    is not None else 0)  # fmt: skip
+    duration = args.duration if args.duration is not None else (scenario and scenario.duration_s)
+    world = World(
+        config,
+        scenario.home if scenario else DEFAULT_HOME,
+        seed,
+        environment=scenario.environment if scenario else None,
+        faults=scenario.faults if scenario else (),
+    )
+    options = LinkOptions(
+        frame_usec=config.frame_period_usec,
+        lockstep=args.lockstep,
+        speedup=args.speedup if args.speedup is not None else 1.0,
+        duration_s=duration or None,
+        retry_s=args.retry_ms * 1e-3,
+        peer_timeout_s=args.peer_timeout,
+        startup_timeout_s=args.startup_timeout,
+        sysid=args.sysid,
+    )
+    with ExitStack() as files:
+        on_step = None
+        if args.truth:
+            try:
+                truth_file = files.enter_context(Path(args.truth).open("w", encoding="utf-8"))
+            except OSError as exc:
+                raise UsageError(f"--truth {args.truth}: {exc.strerror}") from None
+            truth_file.write(_line(truth_csv_header()))
+
+            def on_step(state: Any) -> None:
+                truth_file.write(_line(truth_csv_row(state)))
+
+        async with await UdpEndpoint.open(url) as endpoint:
+            link = SimLink(world, endpoint, options, on_step=on_step)
+            loop = asyncio.get_running_loop()
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, link.stop)
+            try:
+                await link.run()
+            finally:
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    loop.remove_signal_handler(sig)
+                print(link.stats.summary(), file=out, flush=True)
+    return 0
+
+
+def _line(text: str) -> str:
+    return text if text.endswith("\n") else text + "\n"

@@ -1,0 +1,251 @@
+"""The simulator's UDP link: frames of HIL messages out, HIL_ACTUATOR_CONTROLS in.
+
+Two ways to pace it (CONTRACT.md, "Lockstep"):
+- lockstep: send a frame, wait for the answer to its last HIL_SENSOR, step on.
+  A lost datagram is resent after `retry_s`; a peer silent for `peer_timeout_s`
+  ends the run with `PeerSilent`. Until the peer has answered once the first
+  frame is resent for up to `startup_timeout_s` (the autopilot may start later).
+- real time (x speedup): frames on a drift-free schedule, each stepped with the
+  latest command heard.
+
+The world is stepped only here, so the run is the world's pure transition fed
+by the commands received; the same seed and the same answers give the same run.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol, TextIO
+
+from drivers.hil import (
+    HIL_ACTUATOR_CONTROLS,
+    decode_actuators,
+    encode_gps,
+    encode_rpm,
+    encode_sensor,
+    encode_truth,
+)
+from drivers.mavlink import Encoder, Parser
+from drivers.samples import ActuatorCommand, MagSample
+from drivers.udp import UdpEndpoint
+
+
+class SimulatedWorld(Protocol):
+    """What the link needs of sitl.world.World."""
+
+    @property
+    def time_usec(self) -> int: ...
+
+    def advance(self, command: ActuatorCommand, duration_usec: int, on_step: Any = None) -> Any: ...
+
+
+@dataclass(frozen=True)
+class LinkOptions:
+    frame_usec: int = 30_000
+    lockstep: bool = True
+    speedup: float = 1.0
+    duration_s: float | None = None
+    retry_s: float = 0.075
+    peer_timeout_s: float = 5.0
+    startup_timeout_s: float = 60.0
+    sysid: int = 1
+    compid: int = 1
+
+
+class PeerSilent(Exception):
+    """The autopilot stopped answering in lockstep; the message is one line."""
+
+
+@dataclass
+class LinkStats:
+    frames: int = 0
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    retries: int = 0
+    startup_resends: int = 0
+    bad_packets: int = 0
+    stale_answers: int = 0
+    overruns: int = 0
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else 0.0
+
+    def summary(self) -> str:
+        return (
+            f"sitl: frames={self.frames} sim_time_s={self.sim_time_s:.3f} "
+            f"wall_time_s={self.wall_time_s:.3f} realtime_factor={self.realtime_factor:.1f} "
+            f"retries={self.retries} bad_packets={self.bad_packets}"
+        )
+
+
+class FrameEncoder:
+    """A world Frame as one datagram: HIL_SENSOR per IMU sample, then GPS, RPM, truth."""
+
+    def __init__(self, sysid: int, compid: int) -> None:
+        self.encoder = Encoder(sysid, compid)
+
+    def encode(self, frame: Any) -> bytes:
+        enc = self.encoder
+        mags: dict[int, MagSample] = {m.time_usec: m for m in frame.mag}
+        parts = [encode_sensor(enc, imu, mags.get(imu.time_usec)) for imu in frame.imu]
+        parts += [encode_gps(enc, fix) for fix in frame.gps]
+        parts += [encode_rpm(enc, rpm) for rpm in frame.rpm]
+        parts.append(encode_truth(enc, frame.truth))
+        return b"".join(parts)
+
+
+class SimLink:
+    """Runs a world against a peer over a UDP endpoint until done, stopped or failed."""
+
+    def __init__(
+        self,
+        world: SimulatedWorld,
+        endpoint: UdpEndpoint,
+        options: LinkOptions,
+        on_step: Callable[[Any], None] | None = None,
+        log: TextIO | None = None,
+    ) -> None:
+        self.world = world
+        self.endpoint = endpoint
+        self.options = options
+        self.on_step = on_step
+        self.stats = LinkStats()
+        self.command = ActuatorCommand(0, 0.0, 0.0, 0.0)
+        self._frames = FrameEncoder(options.sysid, options.compid)
+        self._parser = Parser()
+        self._log = log if log is not None else sys.stderr
+        self._reported: set[str] = set()
+        self._stop = asyncio.Event()
+        self._answered = False
+        self._last_answer = 0.0
+
+    def stop(self) -> None:
+        """Finish after the current frame (signal handlers call this)."""
+        self._stop.set()
+
+    async def run(self) -> LinkStats:
+        loop = asyncio.get_running_loop()
+        started = loop.time()
+        wall_start = time.perf_counter()
+        try:
+            if self.options.lockstep:
+                await self._run_lockstep(loop)
+            else:
+                await self._run_realtime(loop, started)
+        finally:
+            self.stats.wall_time_s = time.perf_counter() - wall_start
+            self.stats.bad_packets = self._parser.stats.bad_total
+        return self.stats
+
+    # ------------------------------------------------------------ pacing
+
+    def _done(self) -> bool:
+        duration = self.options.duration_s
+        if self._stop.is_set():
+            return True
+        return duration is not None and self.world.time_usec >= round(duration * 1e6)
+
+    def _step(self) -> tuple[bytes, int]:
+        frame = self.world.advance(self.command, self.options.frame_usec, self.on_step)
+        self.stats.frames += 1
+        self.stats.sim_time_s = frame.time_usec * 1e-6
+        last_sensor = frame.imu[-1].time_usec if frame.imu else frame.time_usec
+        return self._frames.encode(frame), last_sensor
+
+    async def _run_lockstep(self, loop: asyncio.AbstractEventLoop) -> None:
+        opts = self.options
+        while not self._done():
+            datagram, expected = self._step()
+            self.endpoint.send(datagram)
+            waited_since = loop.time()
+            while True:
+                data = await self.endpoint.recv(opts.retry_s)
+                now = loop.time()
+                if data is not None and self._take_answer(data, expected, now):
+                    break
+                if self._stop.is_set():
+                    return
+                if data is not None:
+                    continue
+                if self._answered:
+                    if now - self._last_answer > opts.peer_timeout_s:
+                        raise PeerSilent(
+                            f"sitl: peer {self.endpoint.peer} silent for "
+                            f"{now - self._last_answer:.1f} s in lockstep "
+                            f"(waiting for time_usec {expected})"
+                        )
+                    self.stats.retries += 1
+                else:
+                    if now - waited_since > opts.startup_timeout_s:
+                        raise PeerSilent(
+                            f"sitl: no answer from {self.endpoint.url} "
+                            f"in {opts.startup_timeout_s:g} s"
+                        )
+                    self.stats.startup_resends += 1
+                self.endpoint.send(datagram)
+
+    async def _run_realtime(self, loop: asyncio.AbstractEventLoop, started: float) -> None:
+        opts = self.options
+        period = opts.frame_usec * 1e-6 / opts.speedup
+        deadline = started
+        while not self._done():
+            datagram, _ = self._step()
+            self.endpoint.send(datagram)
+            deadline += period
+            while True:
+                remaining = deadline - loop.time()
+                if remaining <= 0.0:
+                    break
+                data = await self.endpoint.recv(remaining)
+                if self._stop.is_set():
+                    return
+                if data is not None:
+                    self._take_answer(data, None, loop.time())
+            if loop.time() - deadline > period:
+                self.stats.overruns += 1
+            if self._answered and loop.time() - self._last_answer > opts.peer_timeout_s:
+                self._report_once(
+                    "peer_silent",
+                    f"sitl: peer silent for over {opts.peer_timeout_s:g} s, "
+                    "holding the jets at neutral",
+                )
+                self.command = ActuatorCommand(self.world.time_usec, 0.0, 0.0, 0.0)
+
+    # ------------------------------------------------------------ input
+
+    def _take_answer(self, data: bytes, expected: int | None, now: float) -> bool:
+        """Use the datagram's actuator answers; True if one answers time `expected`."""
+        parser = self._parser
+        bad_before = dict(parser.stats.bad)
+        matched = False
+        for raw in parser.feed_raw(data):
+            if raw.spec.msgid != HIL_ACTUATOR_CONTROLS.msgid:
+                continue
+            decoded = decode_actuators(raw, self.command)
+            self._answered = True
+            self._last_answer = now
+            for issue in decoded.issues:
+                self._report_once(issue.kind, f"sitl: bad actuator input: {issue.text}")
+            t = decoded.command.time_usec
+            if expected is None:
+                if t <= self.world.time_usec:
+                    self.command = decoded.command
+            elif t == expected:
+                self.command = decoded.command
+                matched = True
+            else:
+                self.stats.stale_answers += 1
+        for kind, count in parser.stats.bad.items():
+            if count != bad_before.get(kind, 0):
+                self._report_once(kind, f"sitl: dropped packet: {parser.stats.last_reason[kind]}")
+        return matched
+
+    def _report_once(self, kind: str, line: str) -> None:
+        if kind not in self._reported:
+            self._reported.add(kind)
+            print(line, file=self._log, flush=True)

@@ -1,0 +1,156 @@
+"""The MAVLink 2 codec against pymavlink's own encoder/decoder, and its bad-input counting."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as dialect
+
+from drivers import hil
+from drivers.mavlink import (
+    BAD_CRC,
+    BAD_PREFIX,
+    BAD_SIGNATURE,
+    SPECS,
+    TRUNCATED,
+    UNKNOWN_ID,
+    Encoder,
+    Parser,
+)
+from drivers.samples import ActuatorCommand
+from drivers.udp import LinkError, UdpEndpoint, parse_url
+
+
+def _sample_message(spec):
+    """A message of every field type with nonzero values, built through pymavlink's class."""
+    cls = spec.msg_class
+    args = []
+    for i, name in enumerate(cls.fieldnames):
+        ftype = cls.fieldtypes[i]
+        n = cls.array_lengths[cls.ordered_fieldnames.index(name)]
+        if ftype == "char":
+            value = b"ab" if n else b"a"
+        elif ftype in ("float", "double"):
+            value = 1.5
+        else:
+            value = 3
+        args.append([value] * n if n and ftype != "char" else value)
+    return cls(*args)
+
+
+def test_every_dialect_message_parses_as_pymavlink_decodes_it():
+    ref = dialect.MAVLink(None, 7, 9)
+    ref.robust_parsing = True
+    parser = Parser()
+    for spec in SPECS.values():
+        packet = _sample_message(spec).pack(ref)
+        (ours,) = parser.feed(packet)
+        theirs = ref.decode(bytearray(packet))
+        assert ours.get_type() == theirs.get_type()
+        assert ours.to_dict() == theirs.to_dict(), spec.name
+        assert (ours.get_srcSystem(), ours.get_srcComponent()) == (7, 9)
+        assert bytes(ours.get_msgbuf()) == packet
+    assert parser.stats.bad == {}
+    assert parser.stats.packets == len(SPECS)
+
+
+def test_fast_pack_is_byte_identical_to_pymavlink_and_numbers_packets():
+    enc = Encoder(3, 4)
+    ref = dialect.MAVLink(None, 3, 4)
+    cmd = ActuatorCommand(123, 0.4, -0.3, 0.0)
+    for seq in range(300):
+        ours = hil.encode_actuators(enc, cmd)
+        theirs = dialect.MAVLink_hil_actuator_controls_message(
+            123, [0.4, -0.3] + [0.0] * 14, 0, 1
+        ).pack(ref)
+        ref.seq = (ref.seq + 1) % 256
+        assert ours == theirs
+        assert ours[4] == seq % 256
+    heartbeat = dialect.MAVLink_heartbeat_message(11, 3, 129, 4, 4, 3)
+    assert enc.encode(heartbeat)[4] == 300 % 256
+
+
+def test_bad_packets_are_counted_by_reason_and_good_ones_still_come_through():
+    enc = Encoder(1, 1)
+    good = hil.encode_actuators(enc, ActuatorCommand(1, 0.1, 0.0, 0.0))
+    corrupt = bytearray(good)
+    corrupt[12] ^= 0xFF
+    unknown = bytearray(Encoder(1, 1).pack(SPECS[0], (0, 11, 3, 0, 0, 3)))
+    unknown[7:10] = (0x39, 0x30, 0x00)  # message id 12345, not in the dialect
+    parser = Parser()
+    out = parser.feed(b"junk" + bytes(corrupt) + good + bytes(unknown) + good[:15])
+    assert [m.get_type() for m in out] == ["HIL_ACTUATOR_CONTROLS"]
+    assert parser.stats.bad == {BAD_PREFIX: 1, BAD_CRC: 1, UNKNOWN_ID: 1, TRUNCATED: 1}
+    assert "12345" in parser.stats.last_reason[UNKNOWN_ID]
+
+
+def test_stream_parser_keeps_a_split_packet_for_the_next_read():
+    good = hil.encode_actuators(Encoder(1, 1), ActuatorCommand(1, 0.1, 0.0, 0.0))
+    parser = Parser(stream=True)
+    assert parser.feed(good[:5]) == []
+    assert len(parser.feed(good[5:] + good)) == 2
+    assert parser.stats.bad == {}
+
+
+def test_signed_links_sign_and_drop_unsigned_or_badly_signed_packets():
+    key = bytes(range(32))
+    enc = Encoder(1, 1)
+    enc.mav.signing.secret_key = key
+    enc.mav.signing.sign_outgoing = True
+    enc.mav.signing.timestamp = 1000
+    signed = hil.encode_actuators(enc, ActuatorCommand(1, 0.1, 0.0, 0.0))
+    assert signed[2] & 1 and len(signed) == len(signed.rstrip(b"")) and len(signed) > 13
+    parser = Parser()
+    parser.mav.signing.secret_key = key
+    assert len(parser.feed(signed)) == 1
+    unsigned = hil.encode_actuators(Encoder(1, 1), ActuatorCommand(2, 0.1, 0.0, 0.0))
+    forged = bytearray(hil.encode_actuators(enc, ActuatorCommand(3, 0.1, 0.0, 0.0)))
+    forged[-1] ^= 1
+    assert parser.feed(unsigned + bytes(forged)) == []
+    assert parser.stats.bad == {BAD_SIGNATURE: 2}
+    # pymavlink accepts what we sign
+    ref = dialect.MAVLink(None)
+    ref.signing.secret_key = key
+    assert ref.decode(bytearray(signed)).get_type() == "HIL_ACTUATOR_CONTROLS"
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("tcp:127.0.0.1:5760", "not supported yet"),
+        ("/dev/ttyUSB0:57600", "not supported yet"),
+        ("udpout:127.0.0.1:0", "port must be 1..65535"),
+        ("udpin:127.0.0.1:70000", "port must be 0..65535"),
+        ("udp:127.0.0.1:14550", "expected udpin:HOST:PORT"),
+        ("udpout:127.0.0.1", "expected udpin:HOST:PORT"),
+    ],
+)
+def test_bad_or_unsupported_urls_give_one_line_reasons(text, fragment):
+    with pytest.raises(LinkError) as info:
+        parse_url(text)
+    assert fragment in str(info.value) and "\n" not in str(info.value)
+
+
+def test_tcp_urls_parse_when_asked_for():
+    url = parse_url("tcpin:0.0.0.0:5760", supported=("tcpin",))
+    assert (url.scheme, url.host, url.port) == ("tcpin", "0.0.0.0", 5760)
+
+
+def test_udp_endpoints_talk_and_udpin_replies_to_the_last_peer():
+    async def scenario() -> None:
+        async with await UdpEndpoint.open("udpin:127.0.0.1:0") as server:
+            port = server.local_address[1]
+            assert server.send(b"nobody yet") is False
+            async with await UdpEndpoint.open(f"udpout:127.0.0.1:{port}") as client:
+                client.send(b"ping")
+                assert await server.recv(2.0) == b"ping"
+                assert server.send(b"pong")
+                assert await client.recv(2.0) == b"pong"
+                assert await client.recv(0.01) is None  # a bounded wait that times out
+            with pytest.raises(LinkError, match="cannot bind"):
+                await UdpEndpoint.open(f"udpin:127.0.0.1:{port}")
+        server.close()  # idempotent
+        assert server.closed
+
+    asyncio.run(asyncio.wait_for(scenario(), 10.0))
