@@ -1,0 +1,106 @@
+"""Water and air around the boat: current, wind and waves, as a `Forcing` per step.
+
+Current: constant over ground, optionally with a slow sinusoidal change of speed.
+Wind: drag of the apparent wind (wind minus boat velocity) on the frontal and side
+areas, with the side force acting at a centre of pressure ahead of the centre of
+gravity. Waves: three independent band-limited random signals (a resonant AR(2)
+filter on white noise, centred on the wave period) scaled by the wave height, for
+the surge force, sway force and yaw moment. The only randomness is the Generator
+passed in, drawn in a fixed order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sitl.config import EnvironmentConfig, WaveModelConfig, WindModelConfig
+from sitl.hull import BoatState, Forcing
+
+
+class WaveFilter:
+    """AR(2) resonator y_k = a1 y_{k-1} - a2 y_{k-2} + g w_k with unit stationary variance."""
+
+    def __init__(self, model: WaveModelConfig, dt_s: float) -> None:
+        omega = 2.0 * math.pi / model.period_s
+        zeta = model.damping_ratio
+        radius = math.exp(-zeta * omega * dt_s)
+        theta = omega * dt_s * math.sqrt(1.0 - zeta * zeta)
+        self.a1 = 2.0 * radius * math.cos(theta)
+        self.a2 = radius * radius
+        # Stationary variance of an AR(2) driven by unit white noise.
+        var = (1.0 + self.a2) / ((1.0 - self.a2) * ((1.0 + self.a2) ** 2 - self.a1**2))
+        self.gain = 1.0 / math.sqrt(var)
+        self.y1 = [0.0, 0.0, 0.0]
+        self.y2 = [0.0, 0.0, 0.0]
+
+    def step(self, noise: list[float]) -> list[float]:
+        out = [
+            self.a1 * self.y1[k] - self.a2 * self.y2[k] + self.gain * noise[k] for k in range(3)
+        ]
+        self.y2 = self.y1
+        self.y1 = out
+        return out
+
+
+class Environment:
+    """The forcing on the hull at each physics step."""
+
+    def __init__(
+        self,
+        env: EnvironmentConfig,
+        wind: WindModelConfig,
+        waves: WaveModelConfig,
+        dt_s: float,
+        rng: np.random.Generator,
+    ) -> None:
+        self.env = env
+        self.rng = rng
+        towards = math.radians(env.current_towards_deg)
+        self.current_dir = (math.cos(towards), math.sin(towards))
+        wind_towards = math.radians(env.wind_towards_deg)
+        self.wind_north = env.wind_speed_mps * math.cos(wind_towards)
+        self.wind_east = env.wind_speed_mps * math.sin(wind_towards)
+        q = 0.5 * wind.air_density_kgpm3
+        self.wind_kx = q * wind.drag_coeff_x * wind.frontal_area_m2
+        self.wind_ky = q * wind.drag_coeff_y * wind.lateral_area_m2
+        self.wind_cp_x = wind.pressure_center_x_m
+        h = env.wave_height_m
+        self.wave_scale = (
+            h * waves.surge_force_n_per_m,
+            h * waves.sway_force_n_per_m,
+            h * waves.yaw_moment_nm_per_m,
+        )
+        self.waves = WaveFilter(waves, dt_s) if h > 0.0 else None
+        self.variation_omega = 2.0 * math.pi / env.current_variation_period_s
+
+    def current_ned(self, time_s: float) -> tuple[float, float]:
+        speed = self.env.current_speed_mps
+        if self.env.current_variation_mps > 0.0:
+            swing = self.env.current_variation_mps * math.sin(self.variation_omega * time_s)
+            speed = max(0.0, speed + swing)
+        return speed * self.current_dir[0], speed * self.current_dir[1]
+
+    def wind_body(self, state: BoatState) -> tuple[float, float, float]:
+        """Wind surge force, sway force and yaw moment on the boat in `state`."""
+        c, s = math.cos(state.yaw_rad), math.sin(state.yaw_rad)
+        # Apparent wind: air velocity relative to the boat, in body axes.
+        an = self.wind_north - (c * state.u_mps - s * state.v_mps)
+        ae = self.wind_east - (s * state.u_mps + c * state.v_mps)
+        ax = c * an + s * ae
+        ay = -s * an + c * ae
+        fx = self.wind_kx * ax * abs(ax)
+        fy = self.wind_ky * ay * abs(ay)
+        return fx, fy, self.wind_cp_x * fy
+
+    def forcing(self, time_s: float, state: BoatState) -> Forcing:
+        """The forcing over the step that starts at `time_s` in `state`."""
+        cn, ce = self.current_ned(time_s)
+        fx, fy, n = self.wind_body(state)
+        if self.waves is not None:
+            wx, wy, wn = self.waves.step(self.rng.standard_normal(3).tolist())
+            fx += self.wave_scale[0] * wx
+            fy += self.wave_scale[1] * wy
+            n += self.wave_scale[2] * wn
+        return Forcing(cn, ce, fx, fy, n)

@@ -1,0 +1,214 @@
+"""3-DOF (surge, sway, yaw) maneuvering model of the hull, after Fossen.
+
+    M nu_r' + C_RB(nu_r) nu_r + C_A(nu_r) nu_r + D(nu_r) nu_r = tau
+    eta' = R(psi) nu,   nu = nu_r + nu_c
+
+with the origin at the centre of gravity, M = M_RB + M_A diagonal, nu_r the velocity
+through the water and nu_c the (irrotational, slowly varying) current in the body
+frame. With C_RB written independent of linear velocity (Fossen 2011, property 8.1)
+the rigid-body terms are the same in nu and nu_r, so integrating the ground-relative
+body velocity nu only needs nu_c' = -S(r) nu_c added back. D holds linear and
+quadratic damping on each axis and a lateral lift at the stern (jet intakes, keel
+strip) that makes the hull directionally stable against the Munk moment.
+
+`BoatModel.step` is the pure transition: state, command, dt and the environment's
+forces in, the next state out; RK4 in plain float math because it runs ~200 times
+per simulated second.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from drivers.samples import ActuatorCommand
+from sitl.config import BoatConfig
+from sitl.waterjet import (
+    FRICTION_SMOOTHING_RADPS,
+    RPM_PER_RADPS,
+    JetConstants,
+    jet_forces,
+    slew,
+)
+
+
+@dataclass(frozen=True, slots=True)
+class BoatState:
+    """Full truth at one instant. Velocities are over ground in body FRD axes."""
+
+    time_usec: int
+    north_m: float
+    east_m: float
+    yaw_rad: float  # wrapped to (-pi, pi]
+    u_mps: float  # surge
+    v_mps: float  # sway
+    r_radps: float  # yaw rate
+    u_dot_mps2: float  # mean d(u)/dt over the last step
+    v_dot_mps2: float
+    motor_radps: float  # shaft speed of each jet
+    motor_current_a: float  # current of each motor
+    nozzle_rad: float  # actual nozzle angle (after the servo)
+    bucket: float  # actual bucket position (after the servo), 0 up .. 1 down
+    thrust_n: float  # total jet thrust along the jet axis
+
+    @property
+    def rpm(self) -> float:
+        return self.motor_radps * RPM_PER_RADPS
+
+    @property
+    def vel_north_mps(self) -> float:
+        return math.cos(self.yaw_rad) * self.u_mps - math.sin(self.yaw_rad) * self.v_mps
+
+    @property
+    def vel_east_mps(self) -> float:
+        return math.sin(self.yaw_rad) * self.u_mps + math.cos(self.yaw_rad) * self.v_mps
+
+
+def initial_state(time_usec: int = 0, yaw_rad: float = 0.0) -> BoatState:
+    return BoatState(time_usec, 0.0, 0.0, wrap_pi(yaw_rad), 0.0, 0.0, 0.0, 0.0, 0.0,
+                     0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def wrap_pi(angle: float) -> float:
+    """Wrap to (-pi, pi]."""
+    wrapped = math.fmod(angle + math.pi, 2.0 * math.pi)
+    if wrapped <= 0.0:
+        wrapped += 2.0 * math.pi
+    return wrapped - math.pi
+
+
+@dataclass(frozen=True, slots=True)
+class Forcing:
+    """The environment over one step: current over ground (NED) and body forces."""
+
+    current_north_mps: float = 0.0
+    current_east_mps: float = 0.0
+    force_x_n: float = 0.0
+    force_y_n: float = 0.0
+    moment_z_nm: float = 0.0
+
+
+CALM = Forcing()
+
+
+class BoatModel:
+    """Constants of hull and jets, precomputed once; `step` is pure."""
+
+    def __init__(self, config: BoatConfig) -> None:
+        h = config.hull
+        self.jets = JetConstants.of(config)
+        self.m = h.mass_kg
+        self.x_udot = -h.added_mass_surge_kg
+        self.y_vdot = -h.added_mass_sway_kg
+        self.mu = h.mass_kg + h.added_mass_surge_kg
+        self.mv = h.mass_kg + h.added_mass_sway_kg
+        self.inv_mu = 1.0 / self.mu
+        self.inv_mv = 1.0 / self.mv
+        self.inv_mr = 1.0 / (h.yaw_inertia_kgm2 + h.added_inertia_yaw_kgm2)
+        self.munk = self.x_udot - self.y_vdot  # coefficient of u_r v_r in C_A's yaw row
+        self.du, self.duu = h.surge_damping_lin_nspm, h.surge_damping_quad_ns2pm2
+        self.dv, self.dvv = h.sway_damping_lin_nspm, h.sway_damping_quad_ns2pm2
+        self.dr, self.drr = h.yaw_damping_lin_nms, h.yaw_damping_quad_nms2
+        self.lift, self.lift_x = h.stern_lift_ns2pm2, h.stern_lift_x_m
+        jc = self.jets
+        self.electrical_tau_s = jc.inductance / jc.resistance
+
+    def step(
+        self, s: BoatState, command: ActuatorCommand, dt_usec: int, forcing: Forcing = CALM
+    ) -> BoatState:
+        """Advance `s` by dt_usec under `command` (already clamped) and `forcing`."""
+        jc = self.jets
+        dt = dt_usec * 1e-6
+        nozzle = slew(s.nozzle_rad, command.nozzle * jc.max_angle_rad, jc.nozzle_slew_radps * dt)
+        bucket = slew(s.bucket, command.bucket, jc.bucket_slew_per_s * dt)
+        volts = command.throttle * jc.battery_v
+        # Servo positions and forcing are held over the step (they change far slower).
+        cn, ce = forcing.current_north_mps, forcing.current_east_mps
+        fx_e, fy_e, n_e = forcing.force_x_n, forcing.force_y_n, forcing.moment_z_nm
+        quasi_steady = dt > 0.5 * self.electrical_tau_s
+        sign_b = (1.0 - bucket) - bucket * jc.reverse_efficiency
+        # Thrust per unit of rho*Q*(V7 - V1), resolved on the body axes, for all jets.
+        jet_k = jc.count * jc.rho * sign_b
+        jx, jy = jet_k * math.cos(nozzle), -jet_k * math.sin(nozzle)
+        cq, inv_a, x_jet = jc.flow_per_rad, jc.inv_area, jc.x_m
+        r_ohm, ke, kt, ind = jc.resistance, jc.back_emf, jc.torque_k, jc.inductance
+        inv_r, inv_j, kl = 1.0 / r_ohm, jc.inv_inertia, jc.load_k
+        coul, visc, inv_smooth = jc.coulomb, jc.viscous, 1.0 / FRICTION_SMOOTHING_RADPS
+        mu, mv, inv_mu, inv_mv, inv_mr = self.mu, self.mv, self.inv_mu, self.inv_mv, self.inv_mr
+        du, duu, dv, dvv, dr_l, drr = self.du, self.duu, self.dv, self.dvv, self.dr, self.drr
+        munk, lift_k, lift_x = self.munk, self.lift, self.lift_x
+        cos, sin, tanh = math.cos, math.sin, math.tanh
+
+        def deriv(psi: float, u: float, v: float, r: float, w: float, i: float) -> tuple[
+            float, float, float, float, float, float, float
+        ]:
+            c, sn = cos(psi), sin(psi)
+            uc = c * cn + sn * ce
+            vc = c * ce - sn * cn
+            ur, vr = u - uc, v - vc
+            q = cq * w
+            thrust = q * (q * inv_a - (ur if ur > 0.0 else 0.0))
+            fx, fy = thrust * jx, thrust * jy
+            if quasi_steady:
+                i = (volts - ke * w) * inv_r
+                di = 0.0
+            else:
+                di = (volts - r_ohm * i - ke * w) / ind
+            dw = (kt * i - coul * tanh(w * inv_smooth) - visc * w - kl * w * abs(w)) * inv_j
+            aur, avr, ar = abs(ur), abs(vr), abs(r)
+            lift = -lift_k * aur * (vr + lift_x * r)
+            dur = (fx + fx_e + mv * vr * r - (du + duu * aur) * ur) * inv_mu
+            dvr = (fy + fy_e - mu * ur * r - (dv + dvv * avr) * vr + lift) * inv_mv
+            drr_ = (x_jet * fy + n_e - munk * ur * vr - (dr_l + drr * ar) * r + lift_x * lift)
+            return (c * u - sn * v, sn * u + c * v, dur + r * vc, dvr - r * uc, drr_ * inv_mr,
+                    dw, di)
+
+        psi, u, v, r = s.yaw_rad, s.u_mps, s.v_mps, s.r_radps
+        w, i = s.motor_radps, s.motor_current_a
+        h = 0.5 * dt
+        n1, e1, u1, v1, r1, w1, i1 = deriv(psi, u, v, r, w, i)
+        ra = r + h * r1  # yaw rate at stage 2
+        n2, e2, u2, v2, r2, w2, i2 = deriv(psi + h * r, u + h * u1, v + h * v1, ra,
+                                           w + h * w1, i + h * i1)
+        rb = r + h * r2  # yaw rate at stage 3
+        n3, e3, u3, v3, r3, w3, i3 = deriv(psi + h * ra, u + h * u2, v + h * v2, rb,
+                                           w + h * w2, i + h * i2)
+        rc = r + dt * r3  # yaw rate at stage 4
+        n4, e4, u4, v4, r4, w4, i4 = deriv(psi + dt * rb, u + dt * u3, v + dt * v3, rc,
+                                           w + dt * w3, i + dt * i3)
+        sixth = dt / 6.0
+        du_step = sixth * (u1 + 2.0 * (u2 + u3) + u4)
+        dv_step = sixth * (v1 + 2.0 * (v2 + v3) + v4)
+        # psi' = r, so the heading increment is the RK4 average of the stage yaw rates.
+        psi_new = psi + sixth * (r + 2.0 * (ra + rb) + rc)
+        u_new, v_new = u + du_step, v + dv_step
+        w_new = w + sixth * (w1 + 2.0 * (w2 + w3) + w4)
+        if quasi_steady:
+            i_new = (volts - ke * w_new) * inv_r
+        else:
+            i_new = i + sixth * (i1 + 2.0 * (i2 + i3) + i4)
+        ur_new = u_new - (cos(psi_new) * cn + sin(psi_new) * ce)
+        q_new = cq * w_new
+        thrust_total = jc.count * jc.rho * q_new * (q_new * inv_a - max(ur_new, 0.0))
+        inv_dt = 1.0 / dt
+        return BoatState(
+            s.time_usec + dt_usec,
+            s.north_m + sixth * (n1 + 2.0 * (n2 + n3) + n4),
+            s.east_m + sixth * (e1 + 2.0 * (e2 + e3) + e4),
+            wrap_pi(psi_new),
+            u_new,
+            v_new,
+            r + sixth * (r1 + 2.0 * (r2 + r3) + r4),
+            du_step * inv_dt,
+            dv_step * inv_dt,
+            w_new,
+            i_new,
+            nozzle,
+            bucket,
+            thrust_total,
+        )
+
+
+def body_forces(model: BoatModel, state: BoatState) -> tuple[float, float, float]:
+    """The jets' surge force, sway force and yaw moment in `state` (for validation)."""
+    return jet_forces(model.jets, state.thrust_n, state.nozzle_rad, state.bucket)

@@ -1,0 +1,199 @@
+"""The simulated world: boat, environment, sensors and faults, advanced frame by frame.
+
+This is the API the UDP link drives. `World.advance` applies one actuator command
+for a frame, steps the hull at the fixed physics step and returns the sensor
+samples taken in the frame (at IMU instants) with the truth at its end. One
+SeedSequence spawns a child Generator per random source in a fixed order, so the
+same seed gives the same run bit for bit.
+
+Faults: during a "gps_outage" no fixes are produced; during a "mag_outage" no
+magnetometer samples; during an "imu_outage" the IMU samples are still produced
+(the link's lockstep is timed by them) but read NaN, as a failed chip does.
+"gcs_link_loss" is the link's business; `fault_active` reports it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers.geo import LocalFrame
+from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample, RpmSample, TruthState
+from sitl.config import BoatConfig, EnvironmentConfig
+from sitl.environment import Environment
+from sitl.hull import BoatModel, BoatState, initial_state
+from sitl.sensors import Gps, Imu, Magnetometer, RpmSensor
+
+FAULT_KINDS = ("gps_outage", "mag_outage", "imu_outage", "gcs_link_loss")
+
+
+@dataclass(frozen=True)
+class Fault:
+    kind: str  # one of FAULT_KINDS
+    start_s: float
+    duration_s: float
+
+    def __post_init__(self) -> None:
+        if self.kind not in FAULT_KINDS:
+            raise ValueError(f"unknown fault kind {self.kind!r}; expected one of {FAULT_KINDS}")
+        if not (math.isfinite(self.start_s) and math.isfinite(self.duration_s)):
+            raise ValueError("fault start_s and duration_s must be finite")
+        if self.duration_s < 0.0:
+            raise ValueError(f"fault duration_s must be >= 0, got {self.duration_s}")
+
+    def active(self, time_usec: int) -> bool:
+        start = round(self.start_s * 1e6)
+        return start <= time_usec < start + round(self.duration_s * 1e6)
+
+
+@dataclass(frozen=True)
+class Home:
+    lat_deg: float
+    lon_deg: float
+    heading_deg: float = 0.0
+    alt_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class Frame:
+    time_usec: int  # end of the frame == time of the last IMU sample
+    imu: tuple[ImuSample, ...]  # in time order, the IMU samples whose time is in (start, end]
+    mag: tuple[MagSample, ...]  # each with a time_usec equal to one of the imu times
+    gps: tuple[GpsFix, ...]
+    rpm: tuple[RpmSample, ...]
+    truth: TruthState  # at time_usec
+
+
+class World:
+    def __init__(
+        self,
+        config: BoatConfig,
+        home: Home,
+        seed: int,
+        environment: EnvironmentConfig | None = None,
+        faults: Sequence[Fault] = (),
+    ) -> None:
+        self.config = config
+        self.home = home
+        self.faults = tuple(faults)
+        self.local = LocalFrame(home.lat_deg, home.lon_deg, home.alt_m)
+        self.model = BoatModel(config)
+        self.step_usec = config.physics_step_usec
+        self.imu_period_usec = config.imu_period_usec
+        imu_rate = config.imu.rate_hz
+        self.mag_every = round(imu_rate / config.mag.rate_hz)
+        self.gps_every = round(imu_rate / config.gps.rate_hz)
+        self.rpm_every = round(imu_rate / config.rpm_sensor.rate_hz)
+        env_rng, imu_rng, mag_rng, gps_rng, rpm_rng = (
+            np.random.Generator(np.random.PCG64(s)) for s in np.random.SeedSequence(seed).spawn(5)
+        )
+        dt_s = self.step_usec * 1e-6
+        imu_s = self.imu_period_usec * 1e-6
+        self.environment = Environment(
+            environment if environment is not None else config.environment,
+            config.wind_model,
+            config.wave_model,
+            dt_s,
+            env_rng,
+        )
+        self.imu = Imu(config.imu, imu_s, imu_rng)
+        self.mag = Magnetometer(config.mag, mag_rng)
+        self.gps = Gps(config.gps, self.local, imu_s * self.gps_every, imu_s, gps_rng)
+        self.rpm_sensor = RpmSensor(config.rpm_sensor, rpm_rng)
+        self._state = initial_state(0, math.radians(home.heading_deg))
+        self.gps.record(self._state)
+
+    @property
+    def time_usec(self) -> int:
+        return self._state.time_usec
+
+    @property
+    def state(self) -> BoatState:
+        return self._state
+
+    def fault_active(self, kind: str, time_usec: int | None = None) -> bool:
+        t = self._state.time_usec if time_usec is None else time_usec
+        return any(f.kind == kind and f.active(t) for f in self.faults)
+
+    def advance(
+        self,
+        command: ActuatorCommand,
+        duration_usec: int,
+        on_step: Callable[[BoatState], None] | None = None,
+    ) -> Frame:
+        """Step through `duration_usec` (whole IMU periods) under `command`; see the module doc."""
+        if duration_usec <= 0 or duration_usec % self.imu_period_usec:
+            raise ValueError(
+                f"duration_usec must be a positive multiple of the IMU period "
+                f"{self.imu_period_usec} us, got {duration_usec}"
+            )
+        imu: list[ImuSample] = []
+        mag: list[MagSample] = []
+        gps: list[GpsFix] = []
+        rpm: list[RpmSample] = []
+        step, model, env = self.step_usec, self.model, self.environment
+        state = self._state
+        end = state.time_usec + duration_usec
+        while state.time_usec < end:
+            forcing = env.forcing(state.time_usec * 1e-6, state)
+            state = model.step(state, command, step, forcing)
+            if on_step is not None:
+                on_step(state)
+            t = state.time_usec
+            if t % self.imu_period_usec:
+                continue
+            tick = t // self.imu_period_usec
+            self.gps.record(state)
+            imu.append(self.imu.sample(state, not self.fault_active("imu_outage", t)))
+            if tick % self.mag_every == 0 and not self.fault_active("mag_outage", t):
+                mag.append(self.mag.sample(state))
+            if tick % self.gps_every == 0:
+                fix = self.gps.sample(t, not self.fault_active("gps_outage", t))
+                if fix is not None:
+                    gps.append(fix)
+            if tick % self.rpm_every == 0:
+                rpm.append(self.rpm_sensor.sample(state))
+        self._state = state
+        return Frame(end, tuple(imu), tuple(mag), tuple(gps), tuple(rpm), self.truth(state))
+
+    def truth(self, state: BoatState) -> TruthState:
+        lat, lon, alt = self.local.to_geodetic(state.north_m, state.east_m)
+        return TruthState(
+            time_usec=state.time_usec,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_m=alt,
+            roll_rad=0.0,
+            pitch_rad=0.0,
+            yaw_rad=state.yaw_rad,
+            roll_rate_radps=0.0,
+            pitch_rate_radps=0.0,
+            yaw_rate_radps=state.r_radps,
+            vel_north_mps=state.vel_north_mps,
+            vel_east_mps=state.vel_east_mps,
+            vel_down_mps=0.0,
+        )
+
+
+TRUTH_COLUMNS = (
+    "time_usec", "north_m", "east_m", "yaw_rad", "u_mps", "v_mps", "r_radps",
+    "vel_north_mps", "vel_east_mps", "rpm", "motor_current_a", "nozzle_rad", "bucket",
+    "thrust_n",
+)
+
+
+def truth_csv_header() -> str:
+    return ",".join(TRUTH_COLUMNS)
+
+
+def truth_csv_row(state: BoatState) -> str:
+    """One CSV line (no newline); repr-exact floats so equal runs give equal text."""
+    values = (
+        state.north_m, state.east_m, state.yaw_rad, state.u_mps, state.v_mps, state.r_radps,
+        state.vel_north_mps, state.vel_east_mps, state.rpm, state.motor_current_a,
+        state.nozzle_rad, state.bucket, state.thrust_n,
+    )
+    return str(state.time_usec) + "," + ",".join(repr(v) for v in values)
