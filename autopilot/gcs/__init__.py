@@ -1,0 +1,72 @@
+"""The ground-station side of MAVLink: identity, parameters, missions, commands, telemetry.
+
+Pure protocol logic on decoded pymavlink messages and injected time; the
+codec and the sockets live in `drivers/`, the asyncio glue in `service.py`.
+"""
+
+from autopilot.gcs.commands import Command, CommandHandler
+from autopilot.gcs.identity import (
+    ACRO,
+    AUTO,
+    CAPABILITIES,
+    GUIDED,
+    HOLD,
+    LOITER,
+    MANUAL,
+    MODE_NAMES,
+    RTL,
+    SMART_RTL,
+    STEERING,
+    autopilot_version,
+    base_mode,
+    heartbeat,
+)
+from autopilot.gcs.mission_protocol import MissionProtocol, decode_item, encode_item
+from autopilot.gcs.params_protocol import ParamsProtocol
+from autopilot.gcs.server import GcsServer
+from autopilot.gcs.telemetry import DATA_STREAMS, DEFAULT_RATES_HZ, StreamSchedule, Telemetry
+from autopilot.gcs.vehicle_api import (
+    MAV_STATE_ACTIVE,
+    MAV_STATE_BOOT,
+    MAV_STATE_CRITICAL,
+    MAV_STATE_STANDBY,
+    VehicleApi,
+    VehicleSnapshot,
+)
+from autopilot.gcs.wire import Reply, statustext
+
+__all__ = [
+    "ACRO",
+    "AUTO",
+    "CAPABILITIES",
+    "DATA_STREAMS",
+    "DEFAULT_RATES_HZ",
+    "GUIDED",
+    "HOLD",
+    "LOITER",
+    "MANUAL",
+    "MAV_STATE_ACTIVE",
+    "MAV_STATE_BOOT",
+    "MAV_STATE_CRITICAL",
+    "MAV_STATE_STANDBY",
+    "MODE_NAMES",
+    "RTL",
+    "SMART_RTL",
+    "STEERING",
+    "Command",
+    "CommandHandler",
+    "GcsServer",
+    "MissionProtocol",
+    "ParamsProtocol",
+    "Reply",
+    "StreamSchedule",
+    "Telemetry",
+    "VehicleApi",
+    "VehicleSnapshot",
+    "autopilot_version",
+    "base_mode",
+    "decode_item",
+    "encode_item",
+    "heartbeat",
+    "statustext",
+]

@@ -1,0 +1,161 @@
+"""Which telemetry message is due when, per link: rates, SET_MESSAGE_INTERVAL, data streams.
+
+`StreamSchedule.due(now)` is pure bookkeeping on the injected time: each message
+has an interval and a next deadline that advances by whole intervals (no drift);
+a link that fell far behind skips the missed sends rather than bursting them.
+`Telemetry` pairs the per-link schedules with the builders of `messages.py`,
+building each message at most once per tick and keeping `time_boot_ms` from
+ever going backwards.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from autopilot.gcs.messages import BUILDERS
+from autopilot.gcs.vehicle_api import VehicleSnapshot
+
+DEFAULT_RATES_HZ: dict[int, float] = {
+    mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    mav.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    mav.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
+    mav.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
+    mav.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    mav.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    mav.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    mav.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
+    mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
+}
+
+# REQUEST_DATA_STREAM groups, as ArduPilot Rover assigns our messages to them.
+DATA_STREAMS: dict[int, tuple[int, ...]] = {
+    mav.MAV_DATA_STREAM_EXTENDED_STATUS: (
+        mav.MAVLINK_MSG_ID_SYS_STATUS,
+        mav.MAVLINK_MSG_ID_GPS_RAW_INT,
+        mav.MAVLINK_MSG_ID_MISSION_CURRENT,
+    ),
+    mav.MAV_DATA_STREAM_RC_CHANNELS: (mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
+    mav.MAV_DATA_STREAM_POSITION: (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
+    mav.MAV_DATA_STREAM_EXTRA1: (mav.MAVLINK_MSG_ID_ATTITUDE,),
+    mav.MAV_DATA_STREAM_EXTRA2: (mav.MAVLINK_MSG_ID_VFR_HUD,),
+    mav.MAV_DATA_STREAM_EXTRA3: (
+        mav.MAVLINK_MSG_ID_SYSTEM_TIME,
+        mav.MAVLINK_MSG_ID_BATTERY_STATUS,
+        mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+    ),
+}
+
+
+class StreamSchedule:
+    """The telemetry timetable of one link. Intervals in seconds; None = disabled."""
+
+    def __init__(self, start: float) -> None:
+        self._interval: dict[int, float | None] = {
+            msg_id: 1.0 / hz for msg_id, hz in DEFAULT_RATES_HZ.items()
+        }
+        self._next: dict[int, float] = dict.fromkeys(self._interval, start)
+
+    def streams(self, msg_id: int) -> bool:
+        return msg_id in self._interval
+
+    def interval_s(self, msg_id: int) -> float | None:
+        return self._interval[msg_id]
+
+    def set_interval_us(self, msg_id: int, interval_us: float, now: float) -> str | None:
+        """SET_MESSAGE_INTERVAL semantics: -1 disables, 0 restores the default."""
+        if msg_id not in self._interval:
+            return f"message {msg_id} is not streamed"
+        if interval_us == -1:
+            self._interval[msg_id] = None
+        elif interval_us == 0:
+            self._set(msg_id, 1.0 / DEFAULT_RATES_HZ[msg_id], now)
+        elif interval_us > 0:
+            self._set(msg_id, interval_us * 1e-6, now)
+        else:
+            return f"interval {interval_us:g} us is not -1, 0 or positive"
+        return None
+
+    def set_stream_rate(self, stream_id: int, rate_hz: int, start: bool, now: float) -> str | None:
+        """REQUEST_DATA_STREAM: start at a rate, or stop; a start at rate 0 changes nothing."""
+        if stream_id == mav.MAV_DATA_STREAM_ALL:
+            msg_ids: Iterable[int] = [m for group in DATA_STREAMS.values() for m in group]
+        elif stream_id in DATA_STREAMS:
+            msg_ids = DATA_STREAMS[stream_id]
+        else:
+            return f"data stream {stream_id} has no messages here"
+        if start and rate_hz <= 0:
+            return None
+        for msg_id in msg_ids:
+            if start:
+                self._set(msg_id, 1.0 / rate_hz, now)
+            else:
+                self._interval[msg_id] = None
+        return None
+
+    def send_now(self, msg_id: int, now: float) -> None:
+        """Make a message due at `now` (heartbeat after a mode change); its rate resumes here."""
+        self._next[msg_id] = now
+
+    def due(self, now: float) -> list[int]:
+        """The ids of the messages due at `now`, each at most once, advancing their deadlines."""
+        ready = []
+        for msg_id, interval in self._interval.items():
+            if interval is None or now < self._next[msg_id]:
+                continue
+            ready.append(msg_id)
+            next_due = self._next[msg_id] + interval
+            self._next[msg_id] = next_due if next_due > now else now + interval
+        return ready
+
+    def _set(self, msg_id: int, interval: float, now: float) -> None:
+        was = self._interval[msg_id]
+        self._interval[msg_id] = interval
+        if was is None or self._next[msg_id] > now + interval:
+            self._next[msg_id] = now
+
+
+class Telemetry:
+    """Per-link schedules plus message building with a monotonic time_boot_ms."""
+
+    def __init__(self) -> None:
+        self._schedules: dict[int, StreamSchedule] = {}
+        self._boot_ms = 0
+
+    def add_link(self, link: int, now: float) -> None:
+        if link not in self._schedules:
+            self._schedules[link] = StreamSchedule(now)
+
+    @property
+    def links(self) -> list[int]:
+        return list(self._schedules)
+
+    def schedule(self, link: int) -> StreamSchedule:
+        return self._schedules[link]
+
+    def boot_ms(self, snapshot: VehicleSnapshot) -> int:
+        self._boot_ms = max(self._boot_ms, snapshot.time_boot_ms)
+        return self._boot_ms
+
+    def build(self, msg_id: int, snapshot: VehicleSnapshot) -> mav.MAVLink_message | None:
+        """One streamed message now, or None when it has nothing true to say (home unset)."""
+        builder = BUILDERS.get(msg_id)
+        return None if builder is None else builder(snapshot, self.boot_ms(snapshot))
+
+    def due(self, now: float, snapshot: VehicleSnapshot) -> dict[int, list[mav.MAVLink_message]]:
+        built: dict[int, mav.MAVLink_message | None] = {}
+        out: dict[int, list[mav.MAVLink_message]] = {}
+        for link, schedule in self._schedules.items():
+            messages = []
+            for msg_id in schedule.due(now):
+                if msg_id not in built:
+                    built[msg_id] = self.build(msg_id, snapshot)
+                message = built[msg_id]
+                if message is not None:
+                    messages.append(message)
+            out[link] = messages
+        return out
