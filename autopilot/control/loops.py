@@ -81,6 +81,32 @@ def _replace_form(
     return new
 
 
+def _start(
+    pid: AnyPID, base: float, setpoint: float, measurement: float, hook: ErrorHook | None
+) -> None:
+    """Start `pid` from `base` as its integral part, with the present error's P already in.
+
+    The incremental forms carry P inside m[n-1]; starting with m[n-1] = base and
+    e[n-1] = e would hide the proportional response to an error that existed
+    before the start, so it is added here. Velocity form: P acts on measurement
+    changes only, so there is nothing to add.
+    """
+    if isinstance(pid, PositionalPID):
+        error = setpoint - measurement if hook is None else hook(setpoint - measurement)
+        base += pid.gains[0] * error
+    pid.reset(output=base, setpoint=setpoint, measurement=measurement)
+
+
+def _reseat(pid: AnyPID, last: tuple[float, float] | None) -> None:
+    """Refill the memories with the last error after its clamp moved (KP or limit change).
+
+    The error clamp depends on K_pc and the output limit; without this the next
+    increment would see the clamp's step as an error step and kick the output.
+    """
+    if last is not None:
+        pid.reset(output=pid.output, setpoint=last[0], measurement=last[1])
+
+
 class Controllers:
     """Speed, heading and RPM loops; `update` is one control tick.
 
@@ -94,7 +120,11 @@ class Controllers:
         self._params = params
         ts = params["CTRL_TS"]
         self._speed = make_pid(
-            int(params["SPD_FORM"]), *self._gains("SPD"), ts, output_limits=(-1.0, 1.0)
+            int(params["SPD_FORM"]),
+            *self._gains("SPD"),
+            ts,
+            output_limits=(-1.0, 1.0),
+            error_hook=self._speed_error,
         )
         nozzle_max = params["NOZZLE_MAX"]
         self._heading = make_pid(
@@ -102,7 +132,7 @@ class Controllers:
             *self._gains("HDG"),
             ts,
             output_limits=(-nozzle_max, nozzle_max),
-            error_hook=wrap_pi,
+            error_hook=self._heading_error,
         )
         self._rpm = make_pid(
             1, params["RPM_KP"], params["RPM_KI"], 0.0, ts, output_limits=(-1.0, 1.0)
@@ -134,10 +164,16 @@ class Controllers:
         if name in _SPEED_PARAMS:
             if int(p["SPD_FORM"]) != self._form(self._speed):
                 self._speed = _replace_form(
-                    self._speed, int(p["SPD_FORM"]), self._gains("SPD"), ts, self._speed_last
+                    self._speed,
+                    int(p["SPD_FORM"]),
+                    self._gains("SPD"),
+                    ts,
+                    self._speed_last,
+                    self._speed_error,
                 )
             else:
                 self._speed.set_gains(*self._gains("SPD"))
+                _reseat(self._speed, self._speed_last)
         elif name in _HEADING_PARAMS:
             if int(p["HDG_FORM"]) != self._form(self._heading):
                 self._heading = _replace_form(
@@ -146,10 +182,11 @@ class Controllers:
                     self._gains("HDG"),
                     ts,
                     self._heading_last,
-                    wrap_pi,
+                    self._heading_error,
                 )
             else:
                 self._heading.set_gains(*self._gains("HDG"))
+                _reseat(self._heading, self._heading_last)
         elif name in _RPM_PARAMS:
             self._rpm.set_gains(p["RPM_KP"], p["RPM_KI"], 0.0)
         elif name == "CTRL_TS":
@@ -158,6 +195,20 @@ class Controllers:
                 pid.set_gains(kp, ki, kd, ts)
         elif name == "NOZZLE_MAX":
             self._heading.set_output_limits(-value, value)
+            _reseat(self._heading, self._heading_last)
+
+    # The incremental PIDs store the limited output, so an error whose P alone would
+    # saturate the actuator loses that P once the error shrinks: the loop then stops
+    # short and creeps in on the integral. Clamping the error to what P can use keeps
+    # the output off the limit (the usual error saturation of heading autopilots).
+
+    def _heading_error(self, error: float) -> float:
+        limit = self._params["NOZZLE_MAX"] / max(self._params["HDG_KP"], 1e-6)
+        return max(-limit, min(limit, wrap_pi(error)))
+
+    def _speed_error(self, error: float) -> float:
+        limit = 1.0 / max(self._params["SPD_KP"], 1e-6)
+        return max(-limit, min(limit, error))
 
     @staticmethod
     def _form(pid: AnyPID) -> int:
@@ -215,15 +266,16 @@ class Controllers:
         # The PID's range is what is left of the motor's 0..1 after the feed-forward, so
         # its integral cannot wind up against either end.
         self._speed.set_output_limits(-ff, 1.0 - ff)
-        if not self._active or astern != self._astern:
-            if not self._active and self._pending is not None:
-                start = self._pending.throttle - ff
-            elif not self._active:
-                start = 0.0
-            else:
-                start = self._speed.output
-            self._speed.reset(output=start, setpoint=speed_sp, measurement=measured)
-            self._active = True
+        if not self._active and self._pending is not None:
+            # Bumpless from MANUAL: the first output is the stick's throttle.
+            self._speed.reset(
+                output=self._pending.throttle - ff, setpoint=speed_sp, measurement=measured
+            )
+        elif not self._active:
+            _start(self._speed, 0.0, speed_sp, measured, self._speed_error)
+        elif astern != self._astern:
+            self._speed.reset(output=self._speed.output, setpoint=speed_sp, measurement=measured)
+        self._active = True
         demand = min(1.0, max(0.0, ff + self._speed.update(speed_sp, measured)))
         self._speed_last = (speed_sp, measured)
         self.speed_terms = LoopTerms(
@@ -246,16 +298,17 @@ class Controllers:
             heading_error = wrap_pi(setpoint.yaw_rad - nav.yaw_rad)
             if abs(heading_error) > math.radians(p["STEER_ERR_DEG"]):
                 throttle = max(throttle, p["STEER_MIN_THR"])
-            if not self._heading_active or astern != self._astern:
-                # The loop's output is the yaw effect wanted; the nozzle is its sign-flipped
-                # image astern, so a bucket change carries the same effect over.
+            # The loop's output is the yaw effect wanted; the nozzle is its sign-flipped
+            # image astern, so a bucket change carries the same effect over.
+            yaw_sp, yaw = setpoint.yaw_rad, nav.yaw_rad
+            if not self._heading_active and self._pending is not None:
                 start = -self._nozzle if self._astern else self._nozzle
-                if self._heading_active:
-                    start = self._heading.output
-                self._heading.reset(
-                    output=start, setpoint=setpoint.yaw_rad, measurement=nav.yaw_rad
-                )
-                self._heading_active = True
+                self._heading.reset(output=start, setpoint=yaw_sp, measurement=yaw)
+            elif not self._heading_active:
+                _start(self._heading, 0.0, yaw_sp, yaw, self._heading_error)
+            elif astern != self._astern:
+                self._heading.reset(output=self._heading.output, setpoint=yaw_sp, measurement=yaw)
+            self._heading_active = True
             effect = self._heading.update(setpoint.yaw_rad, nav.yaw_rad)
             self._heading_last = (setpoint.yaw_rad, nav.yaw_rad)
             nozzle_wanted = -effect if astern else effect
@@ -287,7 +340,7 @@ class Controllers:
         # The demand is the open-loop throttle for that rpm; the PI trims what load changes.
         self._rpm.set_output_limits(-demand, 1.0 - demand)
         if not self._rpm_active:
-            self._rpm.reset(output=0.0, setpoint=rpm_sp_frac, measurement=rpm_frac)
+            _start(self._rpm, 0.0, rpm_sp_frac, rpm_frac, None)
             self._rpm_active = True
         trim = self._rpm.update(rpm_sp_frac, rpm_frac)
         throttle = min(1.0, max(0.0, demand + trim))
