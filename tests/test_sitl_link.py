@@ -262,7 +262,7 @@ def test_sigterm_stops_cleanly_with_a_summary():
 )
 def test_bad_arguments_exit_2_with_one_line(args, fragment):
     proc = start_sitl(*args)
-    rc, out, err = finish(proc)
+    rc, _out, err = finish(proc)
     assert rc == 2
     assert err.count("\n") == 1 and fragment in err and "Traceback" not in err
 
@@ -290,7 +290,7 @@ def test_a_scenario_sets_seed_duration_and_home(tmp_path):
     got, (rc, out, err) = run_answering(peer, "--lockstep", "--scenario", str(scenario), frames=3)
     assert rc == 0, err
     msgs = dialect.MAVLink(None).parse_buffer(got[-1].raw) or []
-    truth = [m for m in msgs if m.get_type() == "HIL_STATE_QUATERNION"][0]
+    truth = next(m for m in msgs if m.get_type() == "HIL_STATE_QUATERNION")
     assert abs(truth.lat * 1e-7 - 10.0) < 1e-3 and abs(truth.lon * 1e-7 - 20.0) < 1e-3
     assert summary(out)["sim_time_s"] == pytest.approx(0.09)
     peer.close()
