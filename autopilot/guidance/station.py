@@ -33,9 +33,12 @@ class StationKeeper:
         bearing = math.atan2(de, dn)
         # Near the point the bearing is noise; keep the heading chosen last.
         deadband = min(0.5, 0.25 * radius_m)
-        if distance > radius_m or self._yaw_sp is None:
+        if distance > radius_m:
             self._yaw_sp = bearing
-        elif distance > deadband:
+        elif distance <= deadband:
+            if self._yaw_sp is None:
+                self._yaw_sp = nav.yaw_rad
+        else:
             ahead = abs(wrap_pi(bearing - nav.yaw_rad)) <= math.pi / 2
             self._yaw_sp = bearing if ahead else wrap_pi(bearing + math.pi)
         along_bow = dn * math.cos(nav.yaw_rad) + de * math.sin(nav.yaw_rad)
