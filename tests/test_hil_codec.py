@@ -24,7 +24,7 @@ def _one(datagram: bytes) -> hil.RawPacket:
     return raw
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, derandomize=True)
 @given(times, vec, vec, st.one_of(st.none(), vec))
 def test_sensor_round_trip_sets_field_bits_and_mag_only_when_given(t, accel, gyro, field):
     enc = Encoder(1, 1)
@@ -54,7 +54,7 @@ gps_fixes = st.builds(
 )
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, derandomize=True)
 @given(gps_fixes)
 def test_gps_round_trip_within_wire_resolution(fix):
     out = hil.decode_gps(_one(hil.encode_gps(Encoder(1, 1), fix)))
@@ -79,6 +79,7 @@ def test_gps_course_and_ground_speed_on_the_wire():
     assert values["vel"] == 200 and values["cog"] == 27000
 
 
+@settings(derandomize=True)
 @given(times, st.floats(0.0, 20000.0, width=32))
 def test_rpm_is_dated_by_the_sensor_before_it(t, rpm):
     enc = Encoder(1, 1)
@@ -90,7 +91,7 @@ def test_rpm_is_dated_by_the_sensor_before_it(t, rpm):
     assert frame.last_sensor_usec == t
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, derandomize=True)
 @given(
     st.builds(
         TruthState,
@@ -120,7 +121,7 @@ def test_truth_round_trip_through_the_quaternion(truth):
     assert abs(out.vel_east_mps - truth.vel_east_mps) <= 0.006
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, derandomize=True)
 @given(times, st.floats(0.0, 1.0, width=32), st.floats(-1.0, 1.0, width=32),
        st.floats(0.0, 1.0, width=32))  # fmt: skip
 def test_actuators_in_range_round_trip_without_issues(t, throttle, nozzle, bucket):

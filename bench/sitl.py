@@ -1,0 +1,102 @@
+"""How fast the simulator runs: physics alone, frame encoding, and the lockstep UDP link.
+
+    .venv/bin/python bench/sitl.py [--sim-seconds S]
+
+Prints simulated seconds per wall-clock second (the realtime factor) for
+`World.advance` alone and for `python -m sitl --lockstep` against a minimal peer
+in this process (the simulator runs in its own), answering every frame with
+the fast codec. Goals: physics >= 2000x, lockstep >= 200x.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from drivers.hil import decode_frame, encode_actuators  # noqa: E402
+from drivers.mavlink import Encoder, Parser  # noqa: E402
+from drivers.samples import ActuatorCommand  # noqa: E402
+from sitl.cli import DEFAULT_HOME  # noqa: E402
+from sitl.config import load_boat_config  # noqa: E402
+from sitl.link import FrameEncoder  # noqa: E402
+from sitl.world import World  # noqa: E402
+
+
+def bench_physics(sim_seconds: float) -> tuple[float, float]:
+    config = load_boat_config()
+    world = World(config, DEFAULT_HOME, seed=1)
+    command = ActuatorCommand(0, 0.6, 0.3, 0.0)
+    frames = round(sim_seconds / config.sim.frame_period_s)
+    encoder = FrameEncoder(1, 1)
+    t0 = time.perf_counter()
+    recorded = [world.advance(command, config.frame_period_usec) for _ in range(frames)]
+    physics_wall = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for frame in recorded:
+        encoder.encode(frame)
+    encode_us = (time.perf_counter() - t0) / frames * 1e6
+    return frames * config.sim.frame_period_s / physics_wall, encode_us
+
+
+def bench_lockstep(sim_seconds: float) -> tuple[float, float, str]:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(10.0)
+    port = sock.getsockname()[1]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sitl", "--lockstep", "--duration", str(sim_seconds),
+         "--connect", f"udpout:127.0.0.1:{port}"],
+        cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    parser, encoder = Parser(), Encoder(1, 191)
+    frames = 0
+    expected = round(sim_seconds / load_boat_config().sim.frame_period_s)
+    started = None
+    try:
+        while frames < expected:
+            try:
+                data, addr = sock.recvfrom(65536)
+            except TimeoutError:
+                break
+            if started is None:
+                started = time.perf_counter()
+            t = decode_frame(parser.feed_raw(data)).last_sensor_usec
+            if t is None:
+                continue
+            sock.sendto(encode_actuators(encoder, ActuatorCommand(t, 0.6, 0.3, 0.0)), addr)
+            frames += 1
+        wall = time.perf_counter() - (started or time.perf_counter())
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sock.close()
+    line = next((ln for ln in out.splitlines() if ln.startswith("sitl: frames=")), err.strip())
+    return sim_seconds / wall, wall / max(frames, 1) * 1e6, line
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sim-seconds", type=float, default=60.0, help="simulated time per figure")
+    args = ap.parse_args()
+    physics, encode_us = bench_physics(args.sim_seconds)
+    print(f"physics   World.advance alone:     {physics:8.0f}x real time (goal 2000x, "
+          f"ratio {physics / 2000:.2f})")  # fmt: skip
+    print(f"encode    one frame to a datagram: {encode_us:8.1f} us")
+    lockstep, per_frame_us, line = bench_lockstep(args.sim_seconds)
+    print(f"lockstep  python -m sitl over UDP: {lockstep:8.0f}x real time (goal 200x, "
+          f"ratio {lockstep / 200:.2f}), {per_frame_us:.0f} us per frame")  # fmt: skip
+    print(f"          simulator's own summary: {line}")
+
+
+if __name__ == "__main__":
+    main()
