@@ -1,0 +1,122 @@
+"""Tilt (roll, pitch) from the IMU, and heading from the magnetometer.
+
+The boat is nearly level, so roll and pitch are not Kalman states: a
+complementary filter integrates the gyro's body rates and pulls slowly toward
+the tilt the accelerometer sees. The pull uses the specific force with the
+boat's own acceleration taken out, or every steady turn would read as a heel
+toward the outside and every speed-up as the bow rising. Tilt is used three
+ways: to turn the gyro into a yaw rate, to level the accelerometer before it
+drives the velocity, and to tilt-compensate the magnetometer.
+"""
+
+from __future__ import annotations
+
+import math
+
+GRAVITY_MPS2 = 9.80665
+_TWO_PI = 2.0 * math.pi
+_PITCH_LIMIT = 1.5
+
+
+def wrap_angle(angle_rad: float) -> float:
+    """`angle_rad` wrapped to (-pi, pi]."""
+    wrapped = math.fmod(angle_rad + math.pi, _TWO_PI)
+    if wrapped <= 0.0:
+        wrapped += _TWO_PI
+    return wrapped - math.pi
+
+
+def tilt_from_accel(fx: float, fy: float, fz: float) -> tuple[float, float]:
+    """(roll, pitch) of a body whose only acceleration is gravity, from its specific force."""
+    roll = math.atan2(-fy, -fz)
+    pitch = math.atan2(fx, math.hypot(fy, fz))
+    return roll, pitch
+
+
+class TiltEstimator:
+    """Roll and pitch by a complementary filter: gyro at high frequency, accel at low."""
+
+    __slots__ = ("_tau_s", "initialised", "pitch_rad", "roll_rad")
+
+    def __init__(self, time_constant_s: float) -> None:
+        self._tau_s = time_constant_s
+        self.roll_rad = 0.0
+        self.pitch_rad = 0.0
+        self.initialised = False
+
+    def update(
+        self,
+        accel: tuple[float, float, float],
+        gyro: tuple[float, float, float],
+        dt_s: float,
+        kinematic_fwd_mps2: float,
+        kinematic_right_mps2: float,
+    ) -> None:
+        """Advance by `dt_s` (0 on the first sample, which sets the tilt from the accelerometer).
+
+        The kinematic accelerations are the boat's own horizontal acceleration along
+        and across the bow (speeding up; the turn's centripetal pull), removed from the
+        specific force before what is left is read as gravity.
+        """
+        fx, fy, fz = accel
+        acc_roll, acc_pitch = tilt_from_accel(
+            fx - kinematic_fwd_mps2, fy - kinematic_right_mps2, fz
+        )
+        if not self.initialised or dt_s <= 0.0:
+            if not self.initialised:
+                self.roll_rad, self.pitch_rad = acc_roll, acc_pitch
+                self.initialised = True
+            return
+        p, q, r = gyro
+        sr, cr = math.sin(self.roll_rad), math.cos(self.roll_rad)
+        tp = math.tan(self.pitch_rad)
+        roll_rate = p + (q * sr + r * cr) * tp
+        pitch_rate = q * cr - r * sr
+        gain = dt_s / (self._tau_s + dt_s)
+        roll = self.roll_rad + roll_rate * dt_s
+        pitch = self.pitch_rad + pitch_rate * dt_s
+        self.roll_rad = roll + gain * wrap_angle(acc_roll - roll)
+        # Held short of vertical so that the yaw rate's 1/cos(pitch) stays finite.
+        self.pitch_rad = min(max(pitch + gain * (acc_pitch - pitch), -_PITCH_LIMIT), _PITCH_LIMIT)
+
+    def yaw_rate(self, gyro: tuple[float, float, float]) -> float:
+        """The rate of change of heading (Euler yaw rate) from the body rates."""
+        _, q, r = gyro
+        return (q * math.sin(self.roll_rad) + r * math.cos(self.roll_rad)) / math.cos(
+            self.pitch_rad
+        )
+
+    def level_accel(self, accel: tuple[float, float, float]) -> tuple[float, float]:
+        """The specific force rotated into the level, heading-aligned frame: (forward, right).
+
+        Gravity lies along the level frame's down axis, so these two are the
+        horizontal kinematic acceleration.
+        """
+        fx, fy, fz = accel
+        sr, cr = math.sin(self.roll_rad), math.cos(self.roll_rad)
+        sp, cp = math.sin(self.pitch_rad), math.cos(self.pitch_rad)
+        forward = fx * cp + (fy * sr + fz * cr) * sp
+        right = fy * cr - fz * sr
+        return forward, right
+
+
+def mag_heading(
+    field_gauss: tuple[float, float, float],
+    roll_rad: float,
+    pitch_rad: float,
+    offset_gauss: tuple[float, float, float],
+    declination_rad: float,
+) -> tuple[float, float]:
+    """(true heading, horizontal field strength) from a body-frame field, tilt-compensated.
+
+    The field is first corrected for the hard-iron `offset_gauss`, then levelled
+    with roll and pitch; the heading is atan2(-my_h, mx_h) + declination, wrapped.
+    """
+    mx = field_gauss[0] - offset_gauss[0]
+    my = field_gauss[1] - offset_gauss[1]
+    mz = field_gauss[2] - offset_gauss[2]
+    sr, cr = math.sin(roll_rad), math.cos(roll_rad)
+    sp, cp = math.sin(pitch_rad), math.cos(pitch_rad)
+    mx_h = mx * cp + (my * sr + mz * cr) * sp
+    my_h = my * cr - mz * sr
+    return wrap_angle(math.atan2(-my_h, mx_h) + declination_rad), math.hypot(mx_h, my_h)

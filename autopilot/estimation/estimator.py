@@ -1,0 +1,384 @@
+"""The estimator the autopilot calls: samples in, NavState and health out.
+
+Pure: time comes only from the samples' `time_usec`; nothing reads a clock.
+Every sample is checked before it reaches the filter. Each `on_*` method
+returns None when the sample was used normally, else one line for the log:
+why it was refused (bad values, bad timing, an innovation outside its gate),
+or what unusual thing was done with it (the filter jumped to it after too many
+rejections in a row, or an IMU gap reset the prediction's time reference).
+"""
+
+from __future__ import annotations
+
+import math
+
+from autopilot.estimation.attitude import TiltEstimator, mag_heading
+from autopilot.estimation.config import EstimatorConfig
+from autopilot.estimation.ekf import BG, DIM_X, VE, VN, YAW, E, N, NavFilter
+from autopilot.estimation.gating import Gate, nis_1d, nis_2d
+from autopilot.estimation.health import (
+    EKF_ATTITUDE,
+    EKF_GPS_GLITCHING,
+    EKF_POS_HORIZ_ABS,
+    EKF_POS_HORIZ_REL,
+    EKF_POS_VERT_ABS,
+    EKF_PRED_POS_HORIZ_ABS,
+    EKF_PRED_POS_HORIZ_REL,
+    EKF_UNINITIALIZED,
+    EKF_VELOCITY_HORIZ,
+    EKF_VELOCITY_VERT,
+    EstimatorHealth,
+)
+from autopilot.estimation.inputs import check_gps, check_imu, check_mag
+from autopilot.types import NavState
+from drivers.geo import LocalFrame
+from drivers.samples import GpsFix, ImuSample, MagSample
+
+COUNTER_NAMES = (
+    "imu_ok",  # used for prediction (including the first and those after a gap)
+    "imu_bad",  # bad values or timing: never reached the filter
+    "imu_gaps",  # gaps over imu_max_gap_s: the prediction's time reference was reset
+    "gps_ok",  # passed the input checks (then gated)
+    "gps_bad",
+    "gps_pos_gated",  # position rejected by its innovation gate
+    "gps_vel_gated",
+    "gps_pos_resets",  # position jumped to GPS after gps_reset_after rejections in a row
+    "gps_vel_resets",
+    "mag_ok",
+    "mag_bad",
+    "mag_gated",
+    "mag_resets",
+)
+
+_GPS_ACCEL_HOLD_USEC = 500_000  # more than two missed 5 Hz fixes
+
+
+def _age_s(now_usec: int, then_usec: int | None) -> float:
+    return math.inf if then_usec is None else (now_usec - then_usec) * 1e-6
+
+
+class Estimator:
+    """GPS + IMU + magnetometer navigation for a surface boat (see `ekf` for the model)."""
+
+    def __init__(self, config: EstimatorConfig, origin: LocalFrame | None = None) -> None:
+        self.config = config
+        self.origin = origin
+        self.counters: dict[str, int] = dict.fromkeys(COUNTER_NAMES, 0)
+        self.last_reason: str | None = None
+        self._filter = NavFilter(
+            accel_noise=config.accel_noise_mps2_rthz,
+            gyro_noise=config.gyro_noise_radps_rthz,
+            gyro_bias_rw=config.gyro_bias_rw_radps_rthz,
+            accel_bias_rw=config.accel_bias_rw_mps2_rthz,
+            init_gyro_bias_std=config.init_gyro_bias_std_radps,
+            init_accel_bias_std=config.init_accel_bias_std_mps2,
+        )
+        self._tilt = TiltEstimator(config.tilt_time_constant_s)
+        self._gps_pos_gate = Gate("GPS", config.gps_gate_chi2, config.gps_reset_after)
+        self._gps_vel_gate = Gate("GPS velocity", config.gps_vel_gate_chi2, config.gps_reset_after)
+        self._mag_gate = Gate("MAG", config.mag_gate_chi2, config.mag_reset_after)
+        self._declination_rad = math.radians(config.mag_declination_deg)
+        self._mag_var = math.radians(config.mag_heading_std_deg) ** 2
+        self._gps_vel_var = config.gps_vel_std_mps**2
+        self._imu_usec: int | None = None  # the prediction's time reference
+        self._gps_usec: int | None = None  # last fix that passed the input checks
+        self._gps_fused_usec: int | None = None  # last fix whose position went into the filter
+        self._mag_usec: int | None = None
+        self._yaw_rate = 0.0
+        self._gps_vel: tuple[float, float] | None = None
+        self._gps_fwd_accel = 0.0  # along the bow, from GPS velocity changes, low-passed
+        self.position_initialised = False
+        self.heading_initialised = False
+
+    # --- inputs ------------------------------------------------------------------------------
+
+    def on_imu(self, s: ImuSample) -> str | None:
+        reason = check_imu(s, self.config)
+        if reason is None and self._imu_usec is not None and s.time_usec <= self._imu_usec:
+            reason = f"IMU rejected: time {s.time_usec} not after {self._imu_usec}"
+        if reason is not None:
+            return self._refuse("imu_bad", reason)
+        self.counters["imu_ok"] += 1
+        previous, self._imu_usec = self._imu_usec, s.time_usec
+        dt = 0.0 if previous is None else (s.time_usec - previous) * 1e-6
+        x = self._filter.x
+        if dt > self.config.imu_max_gap_s:
+            # Integrating across a long gap would extrapolate one sample over it: keep the
+            # state, let the covariance grow for the time that passed, and start afresh.
+            self._filter.inflate(dt)
+            self._yaw_rate = self._tilt.yaw_rate(s.gyro_radps) - x[BG, 0]
+            self.counters["imu_gaps"] += 1
+            return self._note(
+                f"IMU gap {dt:.3f} s > {self.config.imu_max_gap_s:g} s: prediction reference reset"
+            )
+        if self._gps_usec is None or s.time_usec - self._gps_usec > _GPS_ACCEL_HOLD_USEC:
+            # No fresh GPS: fade the boat's last known acceleration rather than hold it.
+            self._gps_fwd_accel *= 1.0 - dt / (self.config.gps_accel_time_constant_s + dt)
+        yaw = x[YAW, 0]
+        forward_speed = x[VN, 0] * math.cos(yaw) + x[VE, 0] * math.sin(yaw)
+        self._tilt.update(
+            s.accel_mps2, s.gyro_radps, dt, self._gps_fwd_accel, forward_speed * self._yaw_rate
+        )
+        yaw_rate = self._tilt.yaw_rate(s.gyro_radps)
+        if dt > 0.0:
+            accel_fwd, accel_right = self._tilt.level_accel(s.accel_mps2)
+            self._filter.predict(accel_fwd, accel_right, yaw_rate, dt)
+        self._yaw_rate = yaw_rate - x[BG, 0]
+        return None
+
+    def on_gps(self, s: GpsFix) -> str | None:
+        reason = check_gps(s, self.config) or self._timing("GPS", s.time_usec, self._gps_usec)
+        if reason is not None:
+            return self._refuse("gps_bad", reason)
+        self.counters["gps_ok"] += 1
+        self._track_gps_acceleration(s)
+        self._gps_usec = s.time_usec
+        if self.origin is None:
+            self.origin = LocalFrame(s.lat_deg, s.lon_deg, s.alt_m)
+        north, east, _ = self.origin.to_ned(s.lat_deg, s.lon_deg)
+        eph = s.eph_m if s.eph_m > 0.0 else self.config.gps_pos_std_default_m
+        pos_var = max(eph, self.config.gps_pos_std_min_m) ** 2
+        flt = self._filter
+        if not self.position_initialised:
+            flt.reset({N: north, E: east}, pos_var)
+            flt.reset({VN: s.vel_north_mps, VE: s.vel_east_mps}, self._gps_vel_var)
+            self.position_initialised = True
+            self._gps_fused_usec = s.time_usec
+            return None
+        if self._imu_usec is not None:
+            # The fix was taken at its own time: move it to the filter's time along the velocity.
+            lag_s = (self._imu_usec - s.time_usec) * 1e-6
+            north += flt.x[VN, 0] * lag_s
+            east += flt.x[VE, 0] * lag_s
+        notes = [
+            self._gps_position(north, east, pos_var, s.time_usec),
+            self._gps_velocity(s.vel_north_mps, s.vel_east_mps),
+        ]
+        joined = "; ".join(n for n in notes if n is not None)
+        return joined or None
+
+    def on_mag(self, s: MagSample) -> str | None:
+        reason = check_mag(s, self.config) or self._timing("MAG", s.time_usec, self._mag_usec)
+        heading, horizontal = 0.0, 0.0
+        if reason is None:
+            heading, horizontal = mag_heading(
+                s.field_gauss,
+                self._tilt.roll_rad,
+                self._tilt.pitch_rad,
+                self.config.mag_offset_gauss,
+                self._declination_rad,
+            )
+            if horizontal < self.config.mag_min_horizontal_gauss:
+                reason = (
+                    f"MAG rejected: horizontal field {horizontal:.3f} gauss"
+                    f" < {self.config.mag_min_horizontal_gauss:g}"
+                )
+        if reason is not None:
+            return self._refuse("mag_bad", reason)
+        self.counters["mag_ok"] += 1
+        self._mag_usec = s.time_usec
+        flt = self._filter
+        if not self.heading_initialised:
+            flt.reset({YAW: heading}, self._mag_var)
+            self.heading_initialised = True
+            return None
+        y, var = flt.yaw_innovation(heading, self._mag_var)
+        rejected = self._mag_gate.test(nis_1d(y, var))
+        if rejected is None:
+            flt.fuse_yaw(heading, self._mag_var)
+            return None
+        self.counters["mag_gated"] += 1
+        if not self._mag_gate.locked_out:
+            return self._note(rejected)
+        self._mag_gate.clear()
+        flt.reset({YAW: heading}, math.radians(self.config.mag_reset_yaw_std_deg) ** 2)
+        self.counters["mag_resets"] += 1
+        return self._note(
+            f"MAG heading reset to the magnetometer after {self.config.mag_reset_after}"
+            f" rejections (jump {math.degrees(y):.1f} deg)"
+        )
+
+    # --- outputs -----------------------------------------------------------------------------
+
+    @property
+    def time_usec(self) -> int:
+        """The filter's time: that of the last IMU sample used (0 before any)."""
+        return self._imu_usec or 0
+
+    def nav_state(self) -> NavState:
+        x, p = self._filter.x, self._filter.P
+        pos_std, yaw_std = self._position_std(), math.sqrt(p[YAW, YAW])
+        now = self.time_usec if self._imu_usec is not None else (self._gps_usec or 0)
+        return NavState(
+            time_usec=self.time_usec,
+            north_m=float(x[N, 0]),
+            east_m=float(x[E, 0]),
+            vel_north_mps=float(x[VN, 0]),
+            vel_east_mps=float(x[VE, 0]),
+            yaw_rad=float(x[YAW, 0]),
+            yaw_rate_radps=float(self._yaw_rate),
+            gyro_bias_z_radps=float(x[BG, 0]),
+            position_std_m=pos_std,
+            yaw_std_rad=yaw_std,
+            position_healthy=self._position_healthy(now, pos_std),
+            heading_healthy=self._heading_healthy(now, yaw_std),
+        )
+
+    def position_geodetic(self) -> tuple[float, float] | None:
+        """(lat_deg, lon_deg) of the estimate, or None before there is an origin."""
+        if self.origin is None or not self.position_initialised:
+            return None
+        x = self._filter.x
+        lat, lon, _ = self.origin.to_geodetic(float(x[N, 0]), float(x[E, 0]))
+        return lat, lon
+
+    def state_vector(self) -> tuple[float, ...]:
+        """The whole filter state (see `ekf` for the layout), e.g. for logs and replay checks."""
+        return tuple(float(self._filter.x[i, 0]) for i in range(DIM_X))
+
+    def health(self, now_usec: int) -> EstimatorHealth:
+        cfg = self.config
+        p = self._filter.P
+        pos_std, yaw_std = self._position_std(), math.sqrt(p[YAW, YAW])
+        vel_std = math.sqrt(self._filter.velocity_variance_max())
+        gps_age = _age_s(now_usec, self._gps_usec)
+        position_healthy = self._position_healthy(now_usec, pos_std)
+        heading_healthy = self._heading_healthy(now_usec, yaw_std)
+        velocity_healthy = (
+            self.position_initialised
+            and gps_age <= cfg.gps_timeout_s
+            and vel_std <= cfg.position_std_max_m
+        )
+        predicted_ok = self.position_initialised and pos_std <= cfg.position_std_max_m
+        flags = 0
+        if heading_healthy:
+            flags |= EKF_ATTITUDE
+        if velocity_healthy:
+            flags |= EKF_VELOCITY_HORIZ | EKF_VELOCITY_VERT  # a boat's vertical is the sea's
+        if position_healthy:
+            flags |= EKF_POS_HORIZ_REL | EKF_POS_HORIZ_ABS | EKF_POS_VERT_ABS
+        if predicted_ok:
+            flags |= EKF_PRED_POS_HORIZ_REL | EKF_PRED_POS_HORIZ_ABS
+        if not (self.position_initialised or self.heading_initialised):
+            flags |= EKF_UNINITIALIZED
+        if self._gps_pos_gate.consecutive_rejections > 0:
+            flags |= EKF_GPS_GLITCHING
+        imu_age, mag_age = _age_s(now_usec, self._imu_usec), _age_s(now_usec, self._mag_usec)
+        return EstimatorHealth(
+            time_usec=now_usec,
+            heading_initialised=self.heading_initialised,
+            position_initialised=self.position_initialised,
+            heading_healthy=heading_healthy,
+            velocity_healthy=velocity_healthy,
+            position_healthy=position_healthy,
+            imu_healthy=imu_age <= cfg.imu_timeout_s,
+            gps_healthy=gps_age <= cfg.gps_timeout_s,
+            mag_healthy=mag_age <= cfg.mag_timeout_s,
+            position_std_m=pos_std,
+            velocity_std_mps=vel_std,
+            yaw_std_rad=yaw_std,
+            imu_age_s=imu_age,
+            gps_age_s=gps_age,
+            mag_age_s=mag_age,
+            velocity_variance=self._gps_vel_gate.test_ratio,
+            pos_horiz_variance=self._gps_pos_gate.test_ratio,
+            compass_variance=self._mag_gate.test_ratio,
+            flags=flags,
+            last_reason=self.last_reason,
+        )
+
+    # --- internals ---------------------------------------------------------------------------
+
+    def _gps_position(self, north: float, east: float, var: float, time_usec: int) -> str | None:
+        flt = self._filter
+        yn, ye, s00, s01, s11 = flt.position_innovation(north, east, var)
+        rejected = self._gps_pos_gate.test(nis_2d(yn, ye, s00, s01, s11))
+        if rejected is None:
+            flt.fuse_position(north, east, var)
+            self._gps_fused_usec = time_usec
+            return None
+        self.counters["gps_pos_gated"] += 1
+        if not self._gps_pos_gate.locked_out:
+            return self._note(rejected)
+        self._gps_pos_gate.clear()
+        flt.reset({N: north, E: east}, max(var, self.config.gps_reset_pos_std_m**2))
+        self._gps_fused_usec = time_usec
+        self.counters["gps_pos_resets"] += 1
+        return self._note(
+            f"GPS position reset to the fix after {self.config.gps_reset_after}"
+            f" rejections (jump {math.hypot(yn, ye):.1f} m)"
+        )
+
+    def _gps_velocity(self, vn: float, ve: float) -> str | None:
+        flt = self._filter
+        yn, ye, s00, s01, s11 = flt.velocity_innovation(vn, ve, self._gps_vel_var)
+        rejected = self._gps_vel_gate.test(nis_2d(yn, ye, s00, s01, s11))
+        if rejected is None:
+            flt.fuse_velocity(vn, ve, self._gps_vel_var)
+            return None
+        self.counters["gps_vel_gated"] += 1
+        if not self._gps_vel_gate.locked_out:
+            return self._note(rejected)
+        self._gps_vel_gate.clear()
+        flt.reset({VN: vn, VE: ve}, max(self._gps_vel_var, self.config.gps_reset_vel_std_mps**2))
+        self.counters["gps_vel_resets"] += 1
+        return self._note(
+            f"GPS velocity reset to the fix after {self.config.gps_reset_after}"
+            f" rejections (jump {math.hypot(yn, ye):.2f} m/s)"
+        )
+
+    def _track_gps_acceleration(self, s: GpsFix) -> None:
+        """Low-pass the boat's forward acceleration from GPS velocity, for the tilt estimator.
+
+        It must come from GPS: the accelerometer alone cannot tell speeding up from
+        the bow rising, and the filter's own velocity is integrated from the tilt.
+        """
+        previous, previous_usec = self._gps_vel, self._gps_usec
+        self._gps_vel = (s.vel_north_mps, s.vel_east_mps)
+        if previous is None or previous_usec is None:
+            return
+        dt = (s.time_usec - previous_usec) * 1e-6
+        if dt > self.config.gps_timeout_s:
+            self._gps_fwd_accel = 0.0
+            return
+        yaw = self._filter.x[YAW, 0]
+        an = (s.vel_north_mps - previous[0]) / dt
+        ae = (s.vel_east_mps - previous[1]) / dt
+        forward = an * math.cos(yaw) + ae * math.sin(yaw)
+        alpha = dt / (self.config.gps_accel_time_constant_s + dt)
+        self._gps_fwd_accel += alpha * (forward - self._gps_fwd_accel)
+
+    def _timing(self, sensor: str, time_usec: int, last_usec: int | None) -> str | None:
+        if last_usec is not None and time_usec <= last_usec:
+            return f"{sensor} rejected: time {time_usec} not after {last_usec}"
+        if self._imu_usec is not None:
+            skew_s = (time_usec - self._imu_usec) * 1e-6
+            if abs(skew_s) > self.config.sensor_max_skew_s:
+                side = "behind" if skew_s < 0 else "ahead of"
+                return f"{sensor} rejected: {abs(skew_s):.3f} s {side} the IMU"
+        return None
+
+    def _position_std(self) -> float:
+        return math.sqrt(self._filter.position_variance_max())
+
+    def _position_healthy(self, now_usec: int, pos_std: float) -> bool:
+        return (
+            self.position_initialised
+            and pos_std <= self.config.position_std_max_m
+            and _age_s(now_usec, self._gps_fused_usec) <= self.config.gps_timeout_s
+        )
+
+    def _heading_healthy(self, now_usec: int, yaw_std: float) -> bool:
+        return (
+            self.heading_initialised
+            and yaw_std <= math.radians(self.config.yaw_std_max_deg)
+            and _age_s(now_usec, self._mag_usec) <= self.config.mag_timeout_s
+        )
+
+    def _refuse(self, counter: str, reason: str) -> str:
+        self.counters[counter] += 1
+        return self._note(reason)
+
+    def _note(self, reason: str) -> str:
+        self.last_reason = reason
+        return reason

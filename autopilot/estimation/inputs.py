@@ -1,0 +1,70 @@
+"""Sanity checks on raw samples before they may reach the filter.
+
+Each check returns None for a usable sample, else a one-line reason. Timing
+(monotonic, stale) is checked by the estimator, which knows the clocks.
+"""
+
+from __future__ import annotations
+
+import math
+
+from autopilot.estimation.config import EstimatorConfig
+from drivers.samples import GpsFix, ImuSample, MagSample
+
+_GPS_FLOATS = (
+    "lat_deg",
+    "lon_deg",
+    "alt_m",
+    "vel_north_mps",
+    "vel_east_mps",
+    "vel_down_mps",
+    "eph_m",
+    "epv_m",
+)
+
+
+def _finite(values: tuple[float, ...]) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def check_imu(s: ImuSample, cfg: EstimatorConfig) -> str | None:
+    if s.time_usec < 0:
+        return f"IMU rejected: negative time {s.time_usec}"
+    if not _finite(s.accel_mps2):
+        return f"IMU rejected: non-finite accel {s.accel_mps2}"
+    if not _finite(s.gyro_radps):
+        return f"IMU rejected: non-finite gyro {s.gyro_radps}"
+    if max(abs(v) for v in s.accel_mps2) > cfg.imu_max_accel_mps2:
+        return f"IMU rejected: accel {s.accel_mps2} beyond {cfg.imu_max_accel_mps2:g} m/s^2"
+    if max(abs(v) for v in s.gyro_radps) > cfg.imu_max_gyro_radps:
+        return f"IMU rejected: gyro {s.gyro_radps} beyond {cfg.imu_max_gyro_radps:g} rad/s"
+    return None
+
+
+def check_gps(s: GpsFix, cfg: EstimatorConfig) -> str | None:
+    if s.time_usec < 0:
+        return f"GPS rejected: negative time {s.time_usec}"
+    for name in _GPS_FLOATS:
+        value = getattr(s, name)
+        if not math.isfinite(value):
+            return f"GPS rejected: non-finite {name} {value}"
+    if s.fix_type < cfg.gps_min_fix_type:
+        return f"GPS rejected: fix type {s.fix_type} < {cfg.gps_min_fix_type}"
+    if s.satellites < cfg.gps_min_satellites:
+        return f"GPS rejected: {s.satellites} satellites < {cfg.gps_min_satellites}"
+    if not (-90.0 < s.lat_deg < 90.0 and -180.0 <= s.lon_deg <= 180.0):
+        return f"GPS rejected: position {s.lat_deg}, {s.lon_deg} out of range"
+    if s.eph_m > cfg.gps_max_eph_m:
+        return f"GPS rejected: eph {s.eph_m:.1f} m > {cfg.gps_max_eph_m:g} m"
+    return None
+
+
+def check_mag(s: MagSample, cfg: EstimatorConfig) -> str | None:
+    if s.time_usec < 0:
+        return f"MAG rejected: negative time {s.time_usec}"
+    if not _finite(s.field_gauss):
+        return f"MAG rejected: non-finite field {s.field_gauss}"
+    strength = math.sqrt(sum(v * v for v in s.field_gauss))
+    if strength > cfg.mag_max_field_gauss:
+        return f"MAG rejected: field {strength:.2f} gauss > {cfg.mag_max_field_gauss:g}"
+    return None
