@@ -1,0 +1,288 @@
+"""The autopilot process: one asyncio TaskGroup around the pure `Vehicle`.
+
+Time. The vehicle clock is the simulator's `time_usec`: each frame of HIL
+messages moves it, the samples are fed in time order, and a control tick
+runs whenever the clock passes the next deadline (`next += CTRL_TS`, so no
+drift). Every reply to the simulator carries the time of the frame's last
+HIL_SENSOR, which is what lockstep waits for. If the simulator falls silent
+for `sim_timeout_s` of wall time, the vehicle clock free-runs on the monotonic
+clock instead: the sensors go stale, the failsafes act, heartbeats go on.
+A simulator that comes back (its time restarted) is re-based after the
+vehicle's time so that time never goes backwards.
+
+Overruns. A tick overruns when its own compute time exceeds CTRL_TS (on a
+real boat that is a missed deadline); they are counted, reported once, and
+the failsafe makes outputs safe after FS_OVERRUN_N in a row.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TypeVar
+
+from autopilot.clock import MonotonicClock, SteppedClock
+from autopilot.config import AutopilotConfig
+from autopilot.gcs.server import GcsServer
+from autopilot.links import MavLink
+from autopilot.params import Params
+from autopilot.tlog import TlogWriter
+from autopilot.vehicle import SEVERITY_WARNING, Vehicle
+from drivers.hil import HilFrame, decode_frame, encode_actuators
+from drivers.mavlink import Encoder
+from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample, RpmSample
+from drivers.udp import UdpEndpoint
+
+COMPID_AUTOPILOT = 1
+WATCHDOG_PERIOD_S = 0.1
+
+
+@dataclasses.dataclass
+class RunStats:
+    frames: int = 0
+    ticks: int = 0
+    overruns: int = 0
+    sim_silences: int = 0
+    tick_compute_max_s: float = 0.0
+
+
+class Autopilot:
+    def __init__(self, config: AutopilotConfig, params: Params, log_dir: Path) -> None:
+        self.config = config
+        self.params = params
+        self.clock = SteppedClock()
+        self.vehicle = Vehicle(params, config.estimator)
+        self.sysid = int(params["SYSID_THISMAV"])
+        self.gcs = GcsServer(self.vehicle, params, sysid=self.sysid)
+        self.encoder = Encoder(self.sysid, COMPID_AUTOPILOT)
+        self.sim_encoder = Encoder(self.sysid, COMPID_AUTOPILOT)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.log_dir = log_dir
+        self.tlog = TlogWriter(log_dir / f"jetpilot-{stamp}.tlog", self.clock)
+        self.stats = RunStats()
+        self.gcs_links: list[MavLink] = []
+        self.sim_link: MavLink | None = None
+        self._period_usec = round(params["CTRL_TS"] * 1e6)
+        self._next_tick_usec: int | None = None
+        self._last_overran = False
+        self._said_overrun = False
+        self._said_issue: set[str] = set()
+        self._last_frame_wall = time.monotonic()
+        self._free_running = False
+        self._wall = MonotonicClock()
+        self._free_run_from_usec = 0
+        self._sim_offset_usec = 0
+        params.observe(self._on_param)
+
+    def _on_param(self, name: str, value: float) -> None:
+        if name == "CTRL_TS":
+            self._period_usec = round(value * 1e6)
+
+    # --- lifecycle ----------------------------------------------------------------------------
+
+    async def open(self, sim_url: str | None, gcs_urls: Sequence[str]) -> None:
+        """Bind every socket first, so a port in use fails before anything runs."""
+        for index, url in enumerate(gcs_urls):
+            endpoint = await UdpEndpoint.open(url)
+            link = MavLink(f"gcs{index}", endpoint, self.encoder, self.tlog.write)
+            self.gcs_links.append(link)
+            self.gcs.add_link(index, self._now_s())
+        if sim_url is not None:
+            endpoint = await UdpEndpoint.open(sim_url)
+            self.sim_link = MavLink("sim", endpoint, self.sim_encoder, self.tlog.write)
+
+    async def run(self, stop: asyncio.Event) -> None:
+        try:
+            async with asyncio.TaskGroup() as group:
+                tasks = [
+                    group.create_task(self._gcs_rx(i, link))
+                    for i, link in enumerate(self.gcs_links)
+                ]
+                if self.sim_link is not None:
+                    tasks.append(group.create_task(self._sim_rx(self.sim_link)))
+                tasks.append(group.create_task(self._watchdog()))
+                await stop.wait()
+                for task in tasks:
+                    task.cancel()
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        for link in self.gcs_links:
+            link.close()
+        if self.sim_link is not None:
+            self.sim_link.close()
+        self.tlog.close()
+
+    def summary(self) -> dict[str, object]:
+        return {
+            "frames": self.stats.frames,
+            "control_ticks": self.stats.ticks,
+            "control_overruns": self.stats.overruns,
+            "tick_compute_max_ms": round(self.stats.tick_compute_max_s * 1e3, 3),
+            "sim_silences": self.stats.sim_silences,
+            "rejected_samples": dict(self.vehicle.rejected),
+            "estimator_counters": dict(self.vehicle.estimator.counters),
+            "bad_packets": {
+                link.name: dict(link.parser.stats.bad)
+                for link in [*self.gcs_links, *([self.sim_link] if self.sim_link else [])]
+            },
+            "sim_time_s": self.clock.now_usec() / 1e6,
+            "tlog": str(self.tlog.path),
+        }
+
+    def write_summary(self) -> Path:
+        path = self.log_dir / "summary.json"
+        path.write_text(json.dumps(self.summary(), indent=1) + "\n", encoding="utf-8")
+        return path
+
+    # --- the simulator link -----------------------------------------------------------------
+
+    async def _sim_rx(self, link: MavLink) -> None:
+        while True:
+            datagram = await link.endpoint.recv()
+            if datagram is None:
+                return
+            self._on_sim_datagram(link, datagram)
+
+    def _on_sim_datagram(self, link: MavLink, datagram: bytes) -> None:
+        frame = decode_frame(link.decode_raw(datagram))
+        for issue in frame.issues:
+            self._say_once(f"hil:{issue.kind}", f"Simulator: {issue.text}")
+        last_sensor = frame.last_sensor_usec
+        if last_sensor is None:
+            return
+        if self._free_running:
+            self._resume_from_free_run(frame)
+        self._last_frame_wall = time.monotonic()
+        self.stats.frames += 1
+        self._feed(frame)
+        self._run_due_ticks()
+        command = self.vehicle.command
+        reply = ActuatorCommand(last_sensor, command.throttle, command.nozzle, command.bucket)
+        link.send_packet(encode_actuators(self.sim_encoder, reply))
+        self._gcs_tick()
+
+    def _feed(self, frame: HilFrame) -> None:
+        """Samples in time order: the IMU with its magnetometer, then GPS and RPM."""
+        offset = self._sim_offset_usec
+        mag_by_time = {m.time_usec: m for m in frame.mag}
+        vehicle = self.vehicle
+        for imu in frame.imu:
+            mag = mag_by_time.get(imu.time_usec)
+            if offset:
+                imu = dataclasses.replace(imu, time_usec=imu.time_usec + offset)
+            self.clock.advance_to(imu.time_usec)
+            vehicle.on_imu(imu)
+            if mag is not None:
+                vehicle.on_mag(_shifted(mag, offset))
+        for fix in frame.gps:
+            vehicle.on_gps(_shifted(fix, offset))
+        for rpm in frame.rpm:
+            vehicle.on_rpm(_shifted(rpm, offset))
+
+    def _resume_from_free_run(self, frame: HilFrame) -> None:
+        first = frame.imu[0].time_usec
+        self._sim_offset_usec = max(0, self.clock.now_usec() + self._period_usec - first)
+        self._free_running = False
+        self.vehicle.say(SEVERITY_WARNING, "Simulator back: following its time again")
+
+    # --- control ------------------------------------------------------------------------------
+
+    def _run_due_ticks(self) -> None:
+        now = self.clock.now_usec()
+        if self._next_tick_usec is None:
+            self._next_tick_usec = now
+        while self._next_tick_usec <= now:
+            self._tick(self._next_tick_usec)
+            self._next_tick_usec += self._period_usec
+
+    def _tick(self, time_usec: int) -> None:
+        started = time.perf_counter()
+        self.vehicle.tick(time_usec, self._last_overran)
+        events = self.vehicle.take_events()
+        for event in events:
+            if type(event).__name__ == "WaypointReached":
+                self.gcs.mission_item_reached(int(getattr(event, "seq", 0)))
+        for message in self.vehicle.drain_messages():
+            self.gcs.say(message.severity, message.text)
+        elapsed = time.perf_counter() - started
+        self.stats.ticks += 1
+        self.stats.tick_compute_max_s = max(self.stats.tick_compute_max_s, elapsed)
+        self._last_overran = elapsed > self._period_usec * 1e-6
+        if self._last_overran:
+            self.stats.overruns += 1
+            if not self._said_overrun:
+                self._said_overrun = True
+                self.gcs.say(
+                    SEVERITY_WARNING,
+                    f"Control tick overran: {elapsed * 1e3:.1f} ms"
+                    f" > {self._period_usec / 1e3:.0f} ms",
+                )
+
+    async def _watchdog(self) -> None:
+        """Wall-clock supervision: report a silent simulator and free-run without it."""
+        timeout = self.config.links.sim_timeout_s
+        while True:
+            await asyncio.sleep(WATCHDOG_PERIOD_S)
+            if self.sim_link is None:
+                continue
+            silent = time.monotonic() - self._last_frame_wall
+            if silent < timeout:
+                continue
+            if not self._free_running:
+                self._free_running = True
+                self.stats.sim_silences += 1
+                self._free_run_from_usec = self.clock.now_usec() - self._wall.now_usec()
+                self.vehicle.say(
+                    SEVERITY_WARNING,
+                    f"Simulator silent for {silent:.1f} s: running on the monotonic clock",
+                )
+            self.clock.advance_to(self._free_run_from_usec + self._wall.now_usec())
+            self._run_due_ticks()
+            self._gcs_tick()
+
+    # --- ground stations -------------------------------------------------------------------
+
+    def _now_s(self) -> float:
+        return self.clock.now_usec() / 1e6
+
+    async def _gcs_rx(self, index: int, link: MavLink) -> None:
+        while True:
+            datagram = await link.endpoint.recv()
+            if datagram is None:
+                return
+            now = self._now_s()
+            for msg in link.decode(datagram):
+                if msg.get_msgId() == 0 and getattr(msg, "type", None) == 6:  # a GCS heartbeat
+                    self.vehicle.failsafes.note_gcs_heartbeat(self.clock.now_usec())
+                for reply in self.gcs.on_message(index, msg, now):
+                    link.send(reply)
+            self._flush_vehicle_messages()
+
+    def _flush_vehicle_messages(self) -> None:
+        for message in self.vehicle.drain_messages():
+            self.gcs.say(message.severity, message.text)
+
+    def _gcs_tick(self) -> None:
+        self._flush_vehicle_messages()
+        for index, messages in self.gcs.tick(self._now_s()).items():
+            link = self.gcs_links[index]
+            for msg in messages:
+                link.send(msg)
+
+    def _say_once(self, kind: str, text: str) -> None:
+        if kind not in self._said_issue:
+            self._said_issue.add(kind)
+            self.gcs.say(SEVERITY_WARNING, text)
+
+
+_Sample = TypeVar("_Sample", ImuSample, MagSample, GpsFix, RpmSample)
+
+
+def _shifted(sample: _Sample, offset: int) -> _Sample:
+    return dataclasses.replace(sample, time_usec=sample.time_usec + offset) if offset else sample

@@ -1,0 +1,54 @@
+"""The autopilot's links: ground stations and the simulator, each a UDP endpoint.
+
+A link owns its socket, its MAVLink parser and the counters of what it had to
+drop; every packet in and out goes to the tlog. The links only move bytes and
+messages: what a message means is decided by `GcsServer` and `Vehicle`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from drivers.mavlink import Encoder, MAVLinkMessage, Parser, RawPacket
+from drivers.udp import UdpEndpoint
+
+LogSink = Callable[[bytes], None]
+
+
+class MavLink:
+    """One MAVLink 2 link over UDP, logging every packet both ways."""
+
+    def __init__(self, name: str, endpoint: UdpEndpoint, encoder: Encoder, log: LogSink) -> None:
+        self.name = name
+        self.endpoint = endpoint
+        self.parser = Parser()
+        self._encoder = encoder
+        self._log = log
+
+    def send(self, msg: MAVLinkMessage) -> None:
+        packet = self._encoder.encode(msg)
+        self._log(packet)
+        self.endpoint.send(packet)
+
+    def send_packet(self, packet: bytes) -> None:
+        self._log(packet)
+        self.endpoint.send(packet)
+
+    def decode(self, datagram: bytes) -> list[MAVLinkMessage]:
+        messages = self.parser.feed(datagram)
+        for msg in messages:
+            self._log(bytes(msg.get_msgbuf()))
+        return messages
+
+    def decode_raw(self, datagram: bytes) -> list[RawPacket]:
+        packets = self.parser.feed_raw(datagram)
+        for raw in packets:
+            self._log(raw.buf)
+        return packets
+
+    @property
+    def bad_packets(self) -> int:
+        return self.parser.stats.bad_total
+
+    def close(self) -> None:
+        self.endpoint.close()

@@ -1,0 +1,378 @@
+"""The vehicle: estimator, modes, guidance, loops and failsafes behind one face.
+
+`Vehicle` is the pure core the shell drives. Samples go in through `on_imu`,
+`on_gps`, `on_mag` and `on_rpm`; `tick(time_usec)` is one control cycle and
+returns the actuator command; the ground-station layer reaches it through the
+`VehicleApi` methods and reads `snapshot()`. Messages for the operator
+(refusals, failsafes, rejected samples) collect in `messages`, which the shell
+drains into STATUSTEXT and its log. Nothing here reads a clock or does I/O.
+
+The local frame's origin is the first good GPS fix (the estimator sets it);
+home starts there, as ArduPilot sets home at the first fix. The mode machine,
+whose guidance needs that frame, is built at that moment; until then the
+vehicle holds, refuses to arm and keeps any uploaded mission for later.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from autopilot.arming import SensorWatch, arming_refusal, request_arm
+from autopilot.estimation import Estimator, EstimatorConfig
+from autopilot.failsafe import Failsafes
+from autopilot.gcs.vehicle_api import (
+    MAV_STATE_ACTIVE,
+    MAV_STATE_CRITICAL,
+    MAV_STATE_STANDBY,
+    VehicleSnapshot,
+)
+from autopilot.mission_items import MissionItem
+from autopilot.modes import HOLD, MANUAL_MODES, ManualInput, ModeMachine, VehicleOutput, mode_name
+from autopilot.params import Params
+from autopilot.types import NavState
+from drivers.geo import LocalFrame
+from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample, RpmSample
+
+# MAV_SEVERITY values, kept here so the core need not import pymavlink.
+SEVERITY_CRITICAL = 2
+SEVERITY_ERROR = 3
+SEVERITY_WARNING = 4
+SEVERITY_NOTICE = 5
+SEVERITY_INFO = 6
+
+RPM_FRESH_S = 0.5  # an RPM sample older than this is not fed to the RPM loop
+SERVO_NEUTRAL_US = 1500
+SERVO_SPAN_US = 500
+
+
+@dataclass(frozen=True, slots=True)
+class Message:
+    severity: int
+    text: str
+
+
+class Vehicle:
+    def __init__(self, params: Params, estimator_config: EstimatorConfig) -> None:
+        self.params = params
+        self.estimator = Estimator(estimator_config)
+        self.sensors = SensorWatch()
+        self.failsafes = Failsafes(params)
+        self.machine: ModeMachine | None = None
+        self.messages: list[Message] = []
+        self.rejected: dict[str, int] = {}
+        self.overruns = 0
+        self.ticks = 0
+        self.command = ActuatorCommand(0, 0.0, 0.0, 0.0)
+        self.output: VehicleOutput | None = None
+        self.home: tuple[float, float] | None = None  # lat, lon
+        self.reboot_requested = False
+        self._mission: list[MissionItem] = []
+        self._mission_current = 0
+        self._gps: GpsFix | None = None
+        self._rpm: RpmSample | None = None
+        self._said: set[str] = set()
+        self._bad_seen: dict[str, int] = {}
+        self._time_usec = 0
+
+    # --- samples ---------------------------------------------------------------------------
+
+    def on_imu(self, sample: ImuSample) -> None:
+        self._time_usec = max(self._time_usec, sample.time_usec)
+        if self._valid("imu", self.estimator.on_imu(sample)):
+            self.sensors.note_imu(sample)
+
+    def on_mag(self, sample: MagSample) -> None:
+        if self._valid("mag", self.estimator.on_mag(sample)):
+            self.sensors.note_mag(sample)
+
+    def on_gps(self, fix: GpsFix) -> None:
+        if self._valid("gps", self.estimator.on_gps(fix)):
+            self._gps = fix
+            self.sensors.note_gps(fix)
+        if self.machine is None and self.estimator.origin is not None:
+            self._start(self.estimator.origin)
+
+    def on_rpm(self, sample: RpmSample) -> None:
+        if math.isfinite(sample.rpm) and sample.rpm >= 0.0:
+            self._rpm = sample
+        else:
+            self.rejected["rpm"] = self.rejected.get("rpm", 0) + 1
+            self._say_once("rpm", f"RPM sample rejected: {sample.rpm}")
+
+    def _valid(self, sensor: str, remark: str | None) -> bool:
+        """Whether the sample was valid (fresh, finite), reporting each kind of remark once.
+
+        A valid sample may still have been gated out by the filter: the sensor
+        is alive, its data disagreed. Only invalid samples count as rejected.
+        """
+        if remark is None:
+            return True
+        self._say_once(remark.split(":", 1)[0], remark)
+        bad = self.estimator.counters[f"{sensor}_bad"]
+        if bad == self._bad_seen.get(sensor, 0):
+            return True
+        self._bad_seen[sensor] = bad
+        self.rejected[sensor] = self.rejected.get(sensor, 0) + 1
+        return False
+
+    def _say_once(self, kind: str, text: str) -> None:
+        if kind not in self._said:
+            self._said.add(kind)
+            self.say(SEVERITY_WARNING, text)
+
+    def _start(self, origin: LocalFrame) -> None:
+        self.machine = ModeMachine(self.params, origin)
+        self.home = (origin.lat0_deg, origin.lon0_deg)
+        if self._mission:
+            self.machine.set_mission(self._mission)
+        self.say(SEVERITY_INFO, f"Home set at {origin.lat0_deg:.7f}, {origin.lon0_deg:.7f}")
+
+    # --- the control cycle -----------------------------------------------------------------
+
+    def nav(self) -> NavState | None:
+        return self.estimator.nav_state() if self.estimator.origin is not None else None
+
+    def tick(self, time_usec: int, last_tick_overran: bool = False) -> ActuatorCommand:
+        """One control cycle at `time_usec`: failsafes, modes, guidance, loops."""
+        self._time_usec = max(self._time_usec, time_usec)
+        self.ticks += 1
+        if last_tick_overran:
+            self.overruns += 1
+        self.failsafes.note_tick(last_tick_overran)
+        machine = self.machine
+        if machine is None:
+            self.command = ActuatorCommand(time_usec, 0.0, 0.0, 0.0)
+            return self.command
+        nav = self.nav()
+        for text in self.failsafes.update(machine, nav, self.sensors, time_usec):
+            self.say(SEVERITY_CRITICAL, text)
+        rpm = self._rpm
+        fresh_rpm = (
+            rpm.rpm if rpm is not None and time_usec - rpm.time_usec <= RPM_FRESH_S * 1e6 else None
+        )
+        output = machine.update(nav, fresh_rpm, time_usec)
+        self.output = output
+        for event in output.events:
+            seq = getattr(event, "seq", None)
+            name = type(event).__name__
+            if name == "WaypointReached":
+                self.say(SEVERITY_INFO, f"Reached waypoint #{seq}")
+            elif name == "MissionComplete":
+                self.say(SEVERITY_INFO, "Mission complete")
+            if seq is not None and name == "CurrentItemChanged":
+                self._mission_current = int(seq)
+        self.command = self.failsafes.apply(output.command)
+        return self.command
+
+    def take_events(self) -> tuple[object, ...]:
+        """Guidance events of the last tick (waypoint reached, current item, complete)."""
+        return self.output.events if self.output is not None else ()
+
+    def take_changed(self) -> bool:
+        """Mode or arming changed since the last call: the shell sends a heartbeat now."""
+        return self.machine.take_changed() if self.machine is not None else False
+
+    def say(self, severity: int, text: str) -> None:
+        self.messages.append(Message(severity, text))
+
+    def drain_messages(self) -> list[Message]:
+        out, self.messages = self.messages, []
+        return out
+
+    # --- VehicleApi --------------------------------------------------------------------------
+
+    def _need_machine(self) -> ModeMachine | str:
+        return self.machine if self.machine is not None else "waiting for a GPS fix to set home"
+
+    def arm(self, arm: bool, force: bool) -> str | None:
+        machine = self._need_machine()
+        if isinstance(machine, str):
+            return f"PreArm: {machine}" if arm else None
+        if not arm:
+            if machine.armed:
+                machine.set_armed(False)
+                self.say(SEVERITY_INFO, "Disarmed")
+            return None
+        if machine.armed:
+            return None
+        reason = request_arm(machine, self.nav(), self.sensors, self._time_usec, force)
+        if reason is None:
+            self.say(SEVERITY_INFO, "Armed" + (" (forced)" if force else ""))
+        return reason
+
+    def set_mode(self, custom_mode: int) -> str | None:
+        machine = self._need_machine()
+        if isinstance(machine, str):
+            return f"{mode_name(custom_mode)}: {machine}"
+        reason = machine.set_mode(custom_mode, self.nav())
+        if reason is None:
+            self.say(SEVERITY_INFO, f"Mode {mode_name(custom_mode)}")
+        return reason
+
+    def start_mission(self) -> str | None:
+        machine = self._need_machine()
+        if isinstance(machine, str):
+            return machine
+        return machine.mission_start(self.nav())
+
+    def reposition(self, lat_deg: float, lon_deg: float, speed_mps: float | None) -> str | None:
+        machine = self._need_machine()
+        if isinstance(machine, str):
+            return machine
+        if not (-90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 180.0):
+            return f"target {lat_deg}, {lon_deg} is not a position"
+        north, east, _ = machine.navigator.frame.to_ned(lat_deg, lon_deg)
+        return machine.guided_goto(self.nav(), north, east, speed_mps)
+
+    def set_guided_heading(self, yaw_rad: float, speed_mps: float) -> str | None:
+        machine = self._need_machine()
+        if isinstance(machine, str):
+            return machine
+        return machine.guided_heading(yaw_rad, speed_mps)
+
+    def change_speed(self, speed_mps: float) -> str | None:
+        machine = self._need_machine()
+        if isinstance(machine, str):
+            return machine
+        spec = self.params.spec("WP_SPEED")
+        if not (math.isfinite(speed_mps) and 0.0 < speed_mps <= spec.hi):
+            return f"speed {speed_mps} m/s outside (0, {spec.hi:g}]"
+        machine.navigator.set_speed(speed_mps)
+        return None
+
+    def set_home(self, lat_deg: float | None, lon_deg: float | None) -> str | None:
+        machine = self._need_machine()
+        if isinstance(machine, str):
+            return machine
+        frame = machine.navigator.frame
+        if lat_deg is None or lon_deg is None:
+            position = self.estimator.position_geodetic()
+            if position is None:
+                return "no position estimate to set home at"
+            lat_deg, lon_deg = position
+        if not (-90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 180.0):
+            return f"home {lat_deg}, {lon_deg} is not a position"
+        north, east, _ = frame.to_ned(lat_deg, lon_deg)
+        machine.navigator.set_home(north, east)
+        self.home = (lat_deg, lon_deg)
+        self.say(SEVERITY_INFO, f"Home set at {lat_deg:.7f}, {lon_deg:.7f}")
+        return None
+
+    def set_mission_current(self, seq: int) -> str | None:
+        machine = self._need_machine()
+        if isinstance(machine, str):
+            return machine
+        nav = self.nav()
+        if nav is None:
+            return "no position estimate"
+        reason = machine.navigator.set_current(seq, nav)
+        if reason is None:
+            self._mission_current = seq
+        return reason
+
+    def set_mission(self, items: list[MissionItem]) -> None:
+        self._mission = list(items)
+        self._mission_current = 1 if len(items) > 1 else 0
+        if self.machine is not None:
+            self.machine.set_mission(self._mission)
+
+    def manual_control(self, x: float, y: float, z: float, r: float, buttons: int) -> None:
+        if self.machine is not None:
+            self.machine.manual_control(
+                ManualInput(self._time_usec, x * 1000.0, y * 1000.0, z * 1000.0, r * 1000.0)
+            )
+
+    def reboot(self) -> str | None:
+        if self.machine is not None and self.machine.armed:
+            return "disarm before rebooting"
+        self.reboot_requested = True
+        return None
+
+    @property
+    def mission(self) -> Sequence[MissionItem]:
+        return self._mission
+
+    def snapshot(self) -> VehicleSnapshot:
+        now = self._time_usec
+        est = self.estimator
+        health = est.health(now)
+        nav = self.nav()
+        machine = self.machine
+        armed = machine.armed if machine is not None else False
+        mode = machine.mode if machine is not None else HOLD
+        position = est.position_geodetic()
+        lat, lon = position if position is not None else (math.nan, math.nan)
+        gps = self._gps
+        cmd = self.command
+        critical = any(self.failsafes.active.values())
+        status = (
+            MAV_STATE_CRITICAL if critical else MAV_STATE_ACTIVE if armed else MAV_STATE_STANDBY
+        )
+        vn = nav.vel_north_mps if nav is not None else 0.0
+        ve = nav.vel_east_mps if nav is not None else 0.0
+        yaw = nav.yaw_rad if nav is not None else 0.0
+        ground_speed = math.hypot(vn, ve)
+        along_bow = vn * math.cos(yaw) + ve * math.sin(yaw)
+        prearm_ok = machine is not None and (
+            not self.params["ARMING_CHECK"] or self._arming_refusal_now(machine, nav) is None
+        )
+        return VehicleSnapshot(
+            time_boot_ms=now // 1000,
+            armed=armed,
+            custom_mode=mode,
+            system_status=status,
+            lat_deg=lat,
+            lon_deg=lon,
+            home_lat_deg=self.home[0] if self.home else None,
+            home_lon_deg=self.home[1] if self.home else None,
+            vel_north_mps=vn,
+            vel_east_mps=ve,
+            yaw_rad=yaw,
+            yaw_rate_radps=nav.yaw_rate_radps if nav is not None else 0.0,
+            water_speed_mps=along_bow,
+            ground_speed_mps=ground_speed,
+            throttle=cmd.throttle,
+            nozzle=cmd.nozzle,
+            bucket=cmd.bucket,
+            servo_us=self.servo_us(cmd),
+            gyro_healthy=health.imu_healthy,
+            accel_healthy=health.imu_healthy,
+            mag_healthy=health.mag_healthy,
+            gps_healthy=health.gps_healthy,
+            attitude_healthy=health.heading_healthy,
+            position_healthy=health.position_healthy,
+            prearm_ok=prearm_ok,
+            velocity_variance=health.velocity_variance,
+            pos_horiz_variance=health.pos_horiz_variance,
+            compass_variance=health.compass_variance,
+            gps_time_usec=gps.time_usec if gps else 0,
+            gps_fix_type=gps.fix_type if gps else 0,
+            gps_lat_deg=gps.lat_deg if gps else math.nan,
+            gps_lon_deg=gps.lon_deg if gps else math.nan,
+            gps_alt_m=gps.alt_m if gps else 0.0,
+            gps_eph_m=gps.eph_m if gps else math.nan,
+            gps_epv_m=gps.epv_m if gps else math.nan,
+            gps_speed_mps=math.hypot(gps.vel_north_mps, gps.vel_east_mps) if gps else math.nan,
+            gps_course_rad=math.atan2(gps.vel_east_mps, gps.vel_north_mps) if gps else math.nan,
+            gps_satellites=gps.satellites if gps else -1,
+            mission_current=self._mission_current,
+            mission_count=len(self._mission),
+            load_permille=0,
+        )
+
+    def _arming_refusal_now(self, machine: ModeMachine, nav: NavState | None) -> str | None:
+        return arming_refusal(self.params, nav, self.sensors, machine.mode, self._time_usec)
+
+    @staticmethod
+    def servo_us(cmd: ActuatorCommand) -> tuple[int, ...]:
+        """Channels 1..3 as a flight controller would drive them: motor, nozzle, bucket."""
+        motor = 1000 + round(1000 * cmd.throttle)
+        nozzle = SERVO_NEUTRAL_US + round(SERVO_SPAN_US * cmd.nozzle)
+        bucket = 1000 + round(1000 * cmd.bucket)
+        return (motor, nozzle, bucket)
+
+    @property
+    def in_manual(self) -> bool:
+        return self.machine is not None and self.machine.mode in MANUAL_MODES
