@@ -68,7 +68,7 @@ class FakeVehicle:
 
     def start_mission(self) -> str | None:
         self.calls.append(("start_mission",))
-        if len(self.missions) == 0 or len(self.missions[-1]) < 2:
+        if self.snap.mission_count < 2:
             return "no mission loaded"
         self.update(custom_mode=AUTO)
         return None
