@@ -1,0 +1,205 @@
+"""Hull, waterjets and environment of the simulated boat, checked numerically."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import statistics
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from drivers.samples import ActuatorCommand
+from sitl.config import BoatConfig, EnvironmentConfig, load_boat_config
+from sitl.environment import Environment, WaveFilter
+from sitl.hull import BoatModel, BoatState, initial_state, wrap_pi
+from sitl.validate import (
+    check_bucket,
+    check_no_thrust,
+    check_turn,
+    check_zigzag,
+    loglog_slope,
+    simulate,
+    thrust_and_power,
+)
+from sitl.waterjet import brake_power_w, static_thrust_n, steady_rpm
+
+
+@pytest.fixture(scope="module")
+def config() -> BoatConfig:
+    return load_boat_config()
+
+
+@pytest.fixture(scope="module")
+def model(config: BoatConfig) -> BoatModel:
+    return BoatModel(config)
+
+
+def cmd(throttle: float, nozzle: float = 0.0, bucket: float = 0.0) -> ActuatorCommand:
+    return ActuatorCommand(0, throttle, nozzle, bucket)
+
+
+def run_env(model: BoatModel, env: Environment, command: ActuatorCommand, seconds: float,
+            state: BoatState | None = None) -> list[BoatState]:
+    s = state if state is not None else initial_state()
+    out = []
+    for _ in range(round(seconds / 0.005)):
+        s = model.step(s, command, 5000, env.forcing(s.time_usec * 1e-6, s))
+        out.append(s)
+    return out
+
+
+def make_env(config: BoatConfig, seed: int = 3, **keys: float) -> Environment:
+    return Environment(EnvironmentConfig(**keys), config.wind_model, config.wave_model, 0.005,
+                       np.random.default_rng(seed))
+
+
+def test_static_thrust_is_quadratic_and_brake_power_cubic_in_rpm(config: BoatConfig) -> None:
+    rows = thrust_and_power(config)
+    assert loglog_slope(rows["rpm"], rows["thrust_n"]) == pytest.approx(2.0, abs=0.02)
+    assert loglog_slope(rows["rpm"], rows["power_w"]) == pytest.approx(3.0, abs=0.05)
+    assert rows["rpm"][-1] == pytest.approx(15000, rel=0.05)
+    # Eq. A8: the measured thrust is what the brake power predicts.
+    for measured, predicted in zip(rows["thrust_n"], rows["thrust_eq_a8_n"], strict=True):
+        assert measured == pytest.approx(predicted, rel=0.01)
+
+
+def test_helper_curves_scale_as_the_paper_says(config: BoatConfig) -> None:
+    assert static_thrust_n(config, 14000) / static_thrust_n(config, 7000) == pytest.approx(4.0)
+    assert brake_power_w(config, 14000) / brake_power_w(config, 7000) == pytest.approx(8.0)
+    assert 2.0 < static_thrust_n(config, 15000) < 30.0  # newtons, two small jets
+    assert steady_rpm(config, 1.0) == pytest.approx(15000, rel=0.05)
+    assert steady_rpm(config, 0.0) == 0.0
+
+
+def test_speed_rises_with_throttle_to_about_three_metres_per_second(model: BoatModel) -> None:
+    speeds = [simulate(model, cmd(t), 30.0)[-1].u_mps for t in (0.25, 0.5, 0.75, 1.0)]
+    assert speeds == sorted(speeds)
+    assert 2.5 <= speeds[-1] <= 3.0
+
+
+def test_thrust_falls_as_the_boat_speeds_up(model: BoatModel) -> None:
+    states = simulate(model, cmd(1.0), 30.0)
+    early = next(s for s in states if s.rpm > 14900)
+    assert states[-1].rpm == pytest.approx(early.rpm, rel=0.01)
+    assert early.u_mps < 1.0 < 2.5 < states[-1].u_mps
+    assert states[-1].thrust_n < 0.8 * early.thrust_n
+
+
+def test_turning_circle_is_a_few_boat_lengths_to_starboard(config: BoatConfig) -> None:
+    check = check_turn(config)
+    assert check.data["yaw_rate_radps"] > 0.0
+    assert 2.0 <= check.data["diameter_m"] / config.hull.length_m <= 8.0
+
+
+def test_port_nozzle_mirrors_starboard(model: BoatModel) -> None:
+    port = simulate(model, cmd(1.0, -1.0), 20.0)[-1]
+    starboard = simulate(model, cmd(1.0, 1.0), 20.0)[-1]
+    assert port.r_radps == pytest.approx(-starboard.r_radps, rel=1e-9)
+    assert port.v_mps == pytest.approx(-starboard.v_mps, rel=1e-9)
+
+
+def test_zigzag_20_20_completes(config: BoatConfig) -> None:
+    check = check_zigzag(config)
+    assert check.passed, check.figure
+
+
+def test_no_yaw_without_thrust(config: BoatConfig) -> None:
+    check = check_no_thrust(config)
+    assert check.data["max_yaw_rate_radps"] == 0.0
+
+
+def test_bucket_reverses_surge_and_turn(config: BoatConfig) -> None:
+    data = check_bucket(config).data
+    assert data["ahead_u"] > 0.0 > data["astern_u"]
+    assert data["ahead_r"] > 0.0 > data["astern_r"]
+
+
+def test_half_bucket_cancels_most_thrust(model: BoatModel) -> None:
+    neutral_point = 1.0 / (1.0 + model.jets.reverse_efficiency)
+    start = replace(initial_state(), bucket=neutral_point)
+    s = simulate(model, cmd(1.0, 0.0, neutral_point), 5.0, state=start)[-1]
+    assert s.rpm > 14000
+    assert abs(s.thrust_n) > 5.0
+    assert abs(s.u_mps) < 1e-9
+
+
+def test_nozzle_and_bucket_servos_are_slew_limited(config: BoatConfig, model: BoatModel) -> None:
+    s = model.step(initial_state(), cmd(0.5, 1.0, 1.0), 5000)
+    assert s.nozzle_rad == pytest.approx(math.radians(config.nozzle.slew_deg_per_s) * 0.005)
+    assert s.bucket == pytest.approx(config.bucket.slew_per_s * 0.005)
+    s = simulate(model, cmd(0.5, 1.0, 1.0), 1.0)[-1]
+    assert s.nozzle_rad == pytest.approx(math.radians(config.nozzle.max_angle_deg))
+    assert s.bucket == 1.0
+
+
+def test_rk4_converges_with_step_size(model: BoatModel) -> None:
+    # Start with the servo at its target: its rate limit is applied per step (a hold).
+    start = replace(initial_state(), nozzle_rad=0.6 * model.jets.max_angle_rad)
+    coarse = simulate(model, cmd(0.8, 0.6), 5.0, state=start, step_usec=5000)[-1]
+    fine = simulate(model, cmd(0.8, 0.6), 5.0, state=start, step_usec=1000)[-1]
+    assert coarse.north_m == pytest.approx(fine.north_m, abs=1e-4)
+    assert coarse.east_m == pytest.approx(fine.east_m, abs=1e-4)
+    assert coarse.yaw_rad == pytest.approx(fine.yaw_rad, abs=1e-5)
+
+
+def test_dynamic_current_matches_quasi_steady_current(config: BoatConfig) -> None:
+    """With a step small enough to integrate L di/dt, the motor behaves the same."""
+    slow_motor = replace(config, motor=replace(config.motor, inductance_h=2e-3))
+    dynamic = BoatModel(slow_motor)
+    assert dynamic.electrical_tau_s > 2 * 0.0005
+    a = simulate(dynamic, cmd(1.0), 0.5, step_usec=500)[-1]
+    b = simulate(BoatModel(config), cmd(1.0), 0.5, step_usec=500)[-1]
+    assert a.motor_current_a != b.motor_current_a or a.motor_radps != b.motor_radps
+    assert a.rpm == pytest.approx(b.rpm, rel=0.02)
+
+
+def test_boat_drifts_with_the_current(config: BoatConfig, model: BoatModel) -> None:
+    env = make_env(config, current_speed_mps=0.5, current_towards_deg=90.0)
+    s = run_env(model, env, cmd(0.0), 60.0)[-1]
+    assert s.vel_east_mps == pytest.approx(0.5, abs=0.01)
+    assert s.vel_north_mps == pytest.approx(0.0, abs=0.01)
+
+
+def test_current_speed_can_vary_slowly(config: BoatConfig) -> None:
+    env = make_env(config, current_speed_mps=0.5, current_variation_mps=0.2,
+                   current_variation_period_s=100.0)
+    assert env.current_ned(0.0) == pytest.approx((0.5, 0.0))
+    assert env.current_ned(25.0)[0] == pytest.approx(0.7)
+    assert env.current_ned(75.0)[0] == pytest.approx(0.3)
+
+
+def test_wind_pushes_the_boat_downwind(config: BoatConfig, model: BoatModel) -> None:
+    env = make_env(config, wind_speed_mps=8.0, wind_towards_deg=180.0)
+    s = run_env(model, env, cmd(0.0), 30.0)[-1]
+    assert s.vel_north_mps < -0.05
+    calm = run_env(model, make_env(config), cmd(0.0), 30.0)[-1]
+    assert calm.vel_north_mps == 0.0
+
+
+def test_waves_are_band_limited_and_scale_with_height(config: BoatConfig,
+                                                      model: BoatModel) -> None:
+    wave = WaveFilter(config.wave_model, 0.005)
+    rng = np.random.default_rng(5)
+    ys = [wave.step(rng.standard_normal(3).tolist())[0] for _ in range(40000)]
+    assert statistics.pstdev(ys) == pytest.approx(1.0, rel=0.15)
+    # Band-limited: successive samples are strongly correlated at a 5 ms step.
+    lag1 = sum(a * b for a, b in itertools.pairwise(ys)) / sum(y * y for y in ys)
+    assert lag1 > 0.95
+
+    def yaw_rate_std(height: float) -> float:
+        env = make_env(config, seed=9, wave_height_m=height)
+        return statistics.pstdev(s.r_radps for s in run_env(model, env, cmd(0.0), 20.0))
+
+    small, large = yaw_rate_std(0.1), yaw_rate_std(0.4)
+    assert yaw_rate_std(0.0) == 0.0
+    assert large > 2.0 * small > 0.0
+
+
+def test_wrap_pi_range() -> None:
+    assert wrap_pi(math.pi) == pytest.approx(math.pi)
+    assert wrap_pi(-math.pi) == pytest.approx(math.pi)
+    assert wrap_pi(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+    for k in range(-20, 21):
+        assert -math.pi < wrap_pi(k * 0.7) <= math.pi

@@ -1,0 +1,146 @@
+"""The World API: determinism, config errors, frames, truth and faults."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from drivers.geo import LocalFrame
+from drivers.samples import ActuatorCommand
+from drivers.tomlconfig import ConfigError
+from sitl.config import DEFAULT_CONFIG_PATH, BoatConfig, EnvironmentConfig, load_boat_config
+from sitl.hull import BoatState
+from sitl.world import Fault, Home, World, truth_csv_header, truth_csv_row
+
+HOME = Home(37.9838, 23.7275, heading_deg=30.0, alt_m=2.0)
+ROUGH = EnvironmentConfig(current_speed_mps=0.3, current_towards_deg=90.0, wind_speed_mps=4.0,
+                          wind_towards_deg=200.0, wave_height_m=0.3)
+
+
+def truth_csv(seed: int, seconds: float = 6.0) -> str:
+    world = World(load_boat_config(), HOME, seed=seed, environment=ROUGH)
+    lines = [truth_csv_header()]
+    sensors = []
+    for k in range(round(seconds / 0.03)):
+        command = ActuatorCommand(0, 0.7, math.sin(k * 0.05), 0.0)
+        frame = world.advance(command, 30000, lambda s: lines.append(truth_csv_row(s)))
+        sensors.append((frame.imu, frame.mag, frame.gps, frame.rpm))
+    return "\n".join(lines) + "\n" + repr(sensors)
+
+
+def test_same_seed_gives_identical_output_and_different_seed_differs() -> None:
+    first, again, other = truth_csv(11), truth_csv(11), truth_csv(12)
+    assert first == again
+    assert first != other
+    truth_only = [t.split("\n[")[0] for t in (first, other)]
+    assert truth_only[0] != truth_only[1]  # waves make the truth itself depend on the seed
+
+
+def test_truth_csv_has_a_value_per_column() -> None:
+    world = World(load_boat_config(), HOME, seed=1)
+    rows: list[str] = []
+    world.advance(ActuatorCommand(0, 0.5, 0.0, 0.0), 30000, lambda s: rows.append(truth_csv_row(s)))
+    assert len(rows) == 6  # one per 5 ms physics step
+    header = truth_csv_header().split(",")
+    assert header[0] == "time_usec"
+    assert all(len(r.split(",")) == len(header) for r in rows)
+    assert [int(r.split(",")[0]) for r in rows] == list(range(5000, 30001, 5000))
+
+
+def test_frame_truth_matches_state_and_local_frame() -> None:
+    world = World(load_boat_config(), HOME, seed=2)
+    assert world.state.yaw_rad == pytest.approx(math.radians(30.0))
+    frame = None
+    for _ in range(100):
+        frame = world.advance(ActuatorCommand(0, 1.0, 0.3, 0.0), 30000)
+    assert frame is not None and world.time_usec == 3_000_000 == frame.time_usec
+    state: BoatState = world.state
+    lat, lon, alt = LocalFrame(HOME.lat_deg, HOME.lon_deg, HOME.alt_m).to_geodetic(
+        state.north_m, state.east_m)
+    t = frame.truth
+    assert (t.lat_deg, t.lon_deg, t.alt_m) == (lat, lon, alt)
+    assert t.yaw_rad == state.yaw_rad and t.yaw_rate_radps == state.r_radps
+    assert math.hypot(t.vel_north_mps, t.vel_east_mps) == pytest.approx(
+        math.hypot(state.u_mps, state.v_mps))
+    assert (t.roll_rad, t.pitch_rad) == (0.0, 0.0)
+
+
+def test_environment_argument_overrides_the_config() -> None:
+    config = load_boat_config()
+    still = World(config, HOME, seed=3)
+    drifting = World(config, HOME, seed=3, environment=EnvironmentConfig(
+        current_speed_mps=0.5, current_towards_deg=0.0))
+    for _ in range(300):
+        still.advance(ActuatorCommand(0, 0.0, 0.0, 0.0), 30000)
+        drifting.advance(ActuatorCommand(0, 0.0, 0.0, 0.0), 30000)
+    assert still.state.north_m == 0.0
+    assert drifting.state.north_m > 2.0
+
+
+def test_advance_rejects_durations_off_the_imu_grid() -> None:
+    world = World(load_boat_config(), HOME, seed=4)
+    for bad in (0, -10000, 15000):
+        with pytest.raises(ValueError, match="multiple of the IMU period"):
+            world.advance(ActuatorCommand(0, 0.0, 0.0, 0.0), bad)
+    frame = world.advance(ActuatorCommand(0, 0.0, 0.0, 0.0), 10000)
+    assert len(frame.imu) == 1
+
+
+def test_fault_kinds_are_checked_and_timed() -> None:
+    with pytest.raises(ValueError, match="unknown fault kind"):
+        Fault("engine_fire", 1.0, 2.0)
+    with pytest.raises(ValueError):
+        Fault("gps_outage", 1.0, -2.0)
+    fault = Fault("gcs_link_loss", 1.0, 2.0)
+    assert [fault.active(t) for t in (999_999, 1_000_000, 2_999_999, 3_000_000)] == [
+        False, True, True, False]
+    world = World(load_boat_config(), HOME, seed=5, faults=[fault])
+    assert world.fault_active("gcs_link_loss", 1_500_000)
+    assert not world.fault_active("gcs_link_loss")
+
+
+def test_default_config_file_matches_the_documented_defaults() -> None:
+    assert DEFAULT_CONFIG_PATH.is_file()
+    assert load_boat_config() == BoatConfig()
+    config = load_boat_config()
+    assert (config.physics_step_usec, config.frame_period_usec, config.imu_period_usec) == (
+        5000, 30000, 10000)
+
+
+def write_variant(tmp_path: Path, old: str, new: str) -> Path:
+    text = DEFAULT_CONFIG_PATH.read_text()
+    assert old in text
+    path = tmp_path / "boat.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key"),
+    [
+        ("mass_kg = 4.0", "mass_kg = -1.0", "hull.mass_kg"),
+        ("mass_kg = 4.0", "mass_kgs = 4.0", "hull.mass_kgs"),
+        ("count = 2", "count = 2.5", "waterjet.count"),
+        ("rate_hz = 50.0", "rate_hz = 30.0", "mag.rate_hz"),
+        ("frame_period_s = 0.030", "frame_period_s = 0.025", "sim.frame_period_s"),
+        ("accel_bias_mps2 = [0.05, -0.03, 0.02]", "accel_bias_mps2 = [0.05]",
+         "imu.accel_bias_mps2"),
+        ("max_angle_deg = 30.0", 'max_angle_deg = "wide"', "nozzle.max_angle_deg"),
+    ],
+)
+def test_invalid_config_names_the_key(tmp_path: Path, old: str, new: str, key: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        load_boat_config(write_variant(tmp_path, old, new))
+    message = str(info.value)
+    assert key in message and "\n" not in message
+
+
+def test_unreadable_config_is_a_config_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="no such file"):
+        load_boat_config(tmp_path / "missing.toml")
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[hull\nmass_kg = 4")
+    with pytest.raises(ConfigError, match="invalid TOML"):
+        load_boat_config(broken)
