@@ -1,0 +1,234 @@
+"""The estimator's parts and its handling of bad input, with hand-made samples."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.estimation import (
+    Estimator,
+    EstimatorConfig,
+    mag_heading,
+    nis_2d,
+    tilt_from_accel,
+    wrap_angle,
+)
+from autopilot.estimation import health as health_flags
+from drivers.geo import LocalFrame
+from drivers.samples import GpsFix, ImuSample, MagSample
+from drivers.tomlconfig import ConfigError, from_dict
+
+G = 9.80665
+ORIGIN = LocalFrame(37.9838, 23.7275)
+LEVEL = (0.0, 0.0, -G)
+STILL = (0.0, 0.0, 0.0)
+NORTH_FIELD = (0.25, 0.0, 0.40)  # body field of a level boat heading north, no declination
+
+
+def imu(t: int, accel: tuple[float, float, float] = LEVEL) -> ImuSample:
+    return ImuSample(t, accel, STILL)
+
+
+def fix(t: int, north: float = 0.0, east: float = 0.0, **kw: float) -> GpsFix:
+    lat, lon, _ = ORIGIN.to_geodetic(north, east)
+    values = {"lat_deg": lat, "lon_deg": lon, "eph_m": 1.5} | kw
+    return GpsFix(t, values["lat_deg"], values["lon_deg"], 0.0, 0.0, 0.0, 0.0,
+                  values["eph_m"], 3.0, 3, 10)  # fmt: skip
+
+
+def settled(seconds: float = 2.0) -> Estimator:
+    """An estimator fed a boat at rest at the origin, heading north."""
+    est = Estimator(EstimatorConfig(), ORIGIN)
+    for i in range(round(seconds * 100) + 1):
+        t = i * 10_000
+        assert est.on_imu(imu(t)) is None
+        if i % 2 == 0:
+            assert est.on_mag(MagSample(t, NORTH_FIELD)) is None
+        if i % 20 == 0:
+            assert est.on_gps(fix(t)) is None
+    return est
+
+
+@given(st.floats(-100.0, 100.0))
+def test_wrap_angle_lands_in_half_open_interval_and_keeps_the_angle(a: float) -> None:
+    w = wrap_angle(a)
+    assert -math.pi < w <= math.pi
+    assert math.cos(w) == pytest.approx(math.cos(a), abs=1e-9)
+    assert math.sin(w) == pytest.approx(math.sin(a), abs=1e-9)
+
+
+def test_wrap_angle_edges() -> None:
+    assert wrap_angle(math.pi) == math.pi
+    assert wrap_angle(-math.pi) == math.pi
+    assert wrap_angle(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+
+
+def _r_nb(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
+                              math.cos(yaw), math.sin(yaw))  # fmt: skip
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.floats(-0.5, 0.5),
+    st.floats(-0.5, 0.5),
+    st.floats(-math.pi, math.pi),
+    st.floats(-20.0, 20.0),
+)
+def test_tilt_compensated_heading_recovers_true_heading(
+    roll: float, pitch: float, yaw: float, declination_deg: float
+) -> None:
+    dec = math.radians(declination_deg)
+    m_ned = np.array([0.22 * math.cos(dec), 0.22 * math.sin(dec), 0.45])
+    offset = (0.05, -0.02, 0.03)
+    rot = _r_nb(roll, pitch, yaw)
+    body = tuple((rot.T @ m_ned + np.array(offset)).tolist())
+    assert tilt_from_accel(*(rot.T @ np.array([0.0, 0.0, -G])).tolist()) == pytest.approx(
+        (roll, pitch), abs=1e-9
+    )
+    heading, horizontal = mag_heading(body, roll, pitch, offset, dec)
+    assert wrap_angle(heading - yaw) == pytest.approx(0.0, abs=1e-9)
+    assert horizontal == pytest.approx(0.22, abs=1e-9)
+
+
+def test_nis_2d_matches_the_matrix_form() -> None:
+    s = np.array([[4.0, 1.0], [1.0, 3.0]])
+    y = np.array([1.5, -2.0])
+    assert nis_2d(y[0], y[1], s[0, 0], s[0, 1], s[1, 1]) == pytest.approx(y @ np.linalg.solve(s, y))
+
+
+def test_config_from_toml_table_validates_and_names_the_key() -> None:
+    cfg = from_dict(EstimatorConfig, {"gps_gate_chi2": 20, "mag_offset_gauss": [0.1, 0.0, -0.1]})
+    assert cfg.gps_gate_chi2 == 20.0 and cfg.mag_offset_gauss == (0.1, 0.0, -0.1)
+    with pytest.raises(ConfigError, match="gps_gate_chi2: must be > 0"):
+        from_dict(EstimatorConfig, {"gps_gate_chi2": 0.0})
+    with pytest.raises(ConfigError, match="gps_gate_chi: unknown key"):
+        from_dict(EstimatorConfig, {"gps_gate_chi": 3.0})
+    with pytest.raises(ConfigError, match="mag_offset_gauss: must have 3 values"):
+        from_dict(EstimatorConfig, {"mag_offset_gauss": [0.1, 0.2]})
+
+
+def test_first_fix_sets_origin_and_position_round_trips_to_geodetic() -> None:
+    est = Estimator(EstimatorConfig())
+    assert est.origin is None and est.position_geodetic() is None
+    assert est.on_imu(imu(1_000_000)) is None
+    assert est.on_gps(GpsFix(1_000_000, 10.5, -20.25, 3.0, 0.5, -0.25, 0.0, 1.5, 3.0, 3, 9)) is None
+    assert est.origin is not None and est.origin.lat0_deg == 10.5
+    nav = est.nav_state()
+    assert (nav.north_m, nav.east_m, nav.vel_north_mps, nav.vel_east_mps) == (0.0, 0.0, 0.5, -0.25)
+    assert est.position_geodetic() == pytest.approx((10.5, -20.25), abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    "sample, counter, reason",
+    [
+        (ImuSample(2_010_000, (math.nan, 0.0, -G), STILL), "imu_bad", "IMU rejected: non-finite"),
+        (ImuSample(2_010_000, LEVEL, (0.0, math.inf, 0.0)), "imu_bad", "IMU rejected: non-finite"),
+        (ImuSample(2_010_000, (500.0, 0.0, -G), STILL), "imu_bad", "IMU rejected: accel"),
+        (ImuSample(2_000_000, LEVEL, STILL), "imu_bad", "IMU rejected: time 2000000 not after"),
+        (fix(2_010_000, lat_deg=math.nan), "gps_bad", "GPS rejected: non-finite lat_deg"),
+        (fix(2_010_000, eph_m=math.inf), "gps_bad", "GPS rejected: non-finite eph_m"),
+        (fix(2_010_000, eph_m=80.0), "gps_bad", "GPS rejected: eph 80.0 m > 30 m"),
+        (fix(3_000_000), "gps_bad", "GPS rejected: 1.000 s ahead of the IMU"),
+        (MagSample(2_600_000, NORTH_FIELD), "mag_bad", "MAG rejected: 0.600 s ahead of the IMU"),
+        (fix(1_800_000), "gps_bad", "GPS rejected: time 1800000 not after 2000000"),
+        (MagSample(2_010_000, (0.2, math.nan, 0.4)), "mag_bad", "MAG rejected: non-finite"),
+        (MagSample(2_010_000, (0.01, 0.01, 0.45)), "mag_bad", "MAG rejected: horizontal field"),
+        (MagSample(2_010_000, (3.0, 0.0, 0.4)), "mag_bad", "MAG rejected: field 3.03 gauss"),
+        (MagSample(2_000_000, NORTH_FIELD), "mag_bad", "MAG rejected: time 2000000 not after"),
+    ],
+)
+def test_bad_samples_are_refused_counted_and_never_reach_the_filter(
+    sample: ImuSample | GpsFix | MagSample, counter: str, reason: str
+) -> None:
+    est = settled()
+    before, nav_before = est.state_vector(), est.nav_state()
+    counts = dict(est.counters)
+    if isinstance(sample, ImuSample):
+        note = est.on_imu(sample)
+    elif isinstance(sample, GpsFix):
+        note = est.on_gps(sample)
+    else:
+        note = est.on_mag(sample)
+    assert note is not None and note.startswith(reason), note
+    assert est.counters[counter] == counts[counter] + 1
+    assert {k: v for k, v in est.counters.items() if k != counter} == {
+        k: v for k, v in counts.items() if k != counter
+    }
+    assert est.state_vector() == before and est.nav_state() == nav_before
+    assert est.health(2_000_000).last_reason == note
+
+
+def test_stale_gps_fix_behind_the_imu_is_refused() -> None:
+    est = settled()
+    for i in range(1, 101):
+        est.on_imu(imu(2_000_000 + i * 10_000))
+    assert est.on_gps(fix(2_200_000)) == "GPS rejected: 0.800 s behind the IMU"
+    assert est.counters["gps_bad"] == 1
+    assert est.on_gps(fix(2_800_000)) is None
+
+
+def test_imu_gap_resets_the_prediction_reference_and_grows_covariance() -> None:
+    est = settled()
+    std_before = est.nav_state().position_std_m
+    note = est.on_imu(imu(2_500_000))
+    assert note == "IMU gap 0.500 s > 0.1 s: prediction reference reset"
+    assert est.counters["imu_gaps"] == 1 and est.time_usec == 2_500_000
+    assert est.nav_state().position_std_m > std_before
+    assert est.on_imu(imu(2_510_000)) is None
+
+
+def test_health_flags_and_ratios_for_ekf_status_report() -> None:
+    fresh = Estimator(EstimatorConfig(), ORIGIN).health(0)
+    assert fresh.flags == mavlink.EKF_UNINITIALIZED
+    assert not (fresh.position_healthy or fresh.heading_healthy or fresh.imu_healthy)
+    assert math.isinf(fresh.gps_age_s)
+    est = settled()
+    h = est.health(2_000_000)
+    assert h.imu_healthy and h.gps_healthy and h.mag_healthy
+    assert h.position_healthy and h.heading_healthy and h.velocity_healthy
+    for name in ("ATTITUDE", "VELOCITY_HORIZ", "POS_HORIZ_REL", "POS_HORIZ_ABS",
+                 "PRED_POS_HORIZ_REL", "PRED_POS_HORIZ_ABS"):  # fmt: skip
+        assert getattr(health_flags, f"EKF_{name}") == getattr(mavlink, f"EKF_{name}")
+        assert h.flags & getattr(mavlink, f"EKF_{name}")
+    assert not h.flags & (mavlink.EKF_UNINITIALIZED | mavlink.EKF_GPS_GLITCHING)
+    assert health_flags.EKF_GPS_GLITCHING == mavlink.EKF_GPS_GLITCHING
+    assert 0.0 <= h.pos_horiz_variance < 1.0 and 0.0 <= h.compass_variance < 1.0
+    note = est.on_gps(fix(2_010_000, north=60.0))
+    assert note is not None and note.startswith("GPS rejected: innovation")
+    glitch = est.health(2_010_000)
+    assert glitch.flags & mavlink.EKF_GPS_GLITCHING and glitch.pos_horiz_variance > 1.0
+    late = est.health(9_000_000)
+    assert not (late.imu_healthy or late.gps_healthy or late.mag_healthy)
+    assert not (late.position_healthy or late.heading_healthy)
+    assert late.gps_age_s == pytest.approx(6.99)  # the gated fix was still a usable fix
+
+
+def test_magnetic_disturbance_is_gated_then_reset_after_a_long_run() -> None:
+    est = settled()
+    east_field = (0.0, -0.25, 0.40)  # heading 90 deg
+    cfg = est.config
+    notes = []
+    t = 2_000_000
+    for i in range(1, 2 * cfg.mag_reset_after + 1):
+        t = 2_000_000 + i * 10_000
+        est.on_imu(imu(t))
+        if i % 2 == 0:
+            notes.append(est.on_mag(MagSample(t, east_field)))
+    assert all(n is not None and n.startswith("MAG rejected: innovation") for n in notes[:-1])
+    assert notes[-1] == "MAG heading reset to the magnetometer after 50 rejections (jump 90.0 deg)"
+    assert est.counters["mag_gated"] == cfg.mag_reset_after and est.counters["mag_resets"] == 1
+    assert est.nav_state().yaw_rad == pytest.approx(math.pi / 2, abs=1e-6)
+    assert est.on_mag(MagSample(t + 20_000, east_field)) is None
