@@ -112,31 +112,34 @@ class BoatModel:
         self.lift, self.lift_x = h.stern_lift_ns2pm2, h.stern_lift_x_m
         jc = self.jets
         self.electrical_tau_s = jc.inductance / jc.resistance
+        # Everything `step` reads, in one tuple: one unpack is cheaper than ~30 lookups.
+        self._constants = (
+            jc.count * jc.rho, jc.reverse_efficiency, jc.flow_per_rad, jc.inv_area, jc.x_m,
+            jc.battery_v, jc.resistance, jc.back_emf, jc.torque_k, jc.inductance,
+            1.0 / jc.resistance, jc.inv_inertia, jc.load_k, jc.coulomb, jc.viscous,
+            1.0 / FRICTION_SMOOTHING_RADPS, self.mu, self.mv, self.inv_mu, self.inv_mv,
+            self.inv_mr, self.du, self.duu, self.dv, self.dvv, self.dr, self.drr, self.munk,
+            self.lift, self.lift_x, jc.max_angle_rad, jc.nozzle_slew_radps, jc.bucket_slew_per_s,
+        )
 
     def step(
         self, s: BoatState, command: ActuatorCommand, dt_usec: int, forcing: Forcing = CALM
     ) -> BoatState:
         """Advance `s` by dt_usec under `command` (already clamped) and `forcing`."""
-        jc = self.jets
+        (rho_n, rev_eff, cq, inv_a, x_jet, batt_v, r_ohm, ke, kt, ind, inv_r, inv_j, kl, coul,
+         visc, inv_smooth, mu, mv, inv_mu, inv_mv, inv_mr, du, duu, dv, dvv, dr_l, drr, munk,
+         lift_k, lift_x, max_angle, nozzle_slew, bucket_slew) = self._constants
         dt = dt_usec * 1e-6
-        nozzle = slew(s.nozzle_rad, command.nozzle * jc.max_angle_rad, jc.nozzle_slew_radps * dt)
-        bucket = slew(s.bucket, command.bucket, jc.bucket_slew_per_s * dt)
-        volts = command.throttle * jc.battery_v
+        nozzle = slew(s.nozzle_rad, command.nozzle * max_angle, nozzle_slew * dt)
+        bucket = slew(s.bucket, command.bucket, bucket_slew * dt)
+        volts = command.throttle * batt_v
         # Servo positions and forcing are held over the step (they change far slower).
         cn, ce = forcing.current_north_mps, forcing.current_east_mps
         fx_e, fy_e, n_e = forcing.force_x_n, forcing.force_y_n, forcing.moment_z_nm
         quasi_steady = dt > 0.5 * self.electrical_tau_s
-        sign_b = (1.0 - bucket) - bucket * jc.reverse_efficiency
-        # Thrust per unit of rho*Q*(V7 - V1), resolved on the body axes, for all jets.
-        jet_k = jc.count * jc.rho * sign_b
+        # Thrust per unit of Q*(V7 - V1), resolved on the body axes, for all jets.
+        jet_k = rho_n * ((1.0 - bucket) - bucket * rev_eff)
         jx, jy = jet_k * math.cos(nozzle), -jet_k * math.sin(nozzle)
-        cq, inv_a, x_jet = jc.flow_per_rad, jc.inv_area, jc.x_m
-        r_ohm, ke, kt, ind = jc.resistance, jc.back_emf, jc.torque_k, jc.inductance
-        inv_r, inv_j, kl = 1.0 / r_ohm, jc.inv_inertia, jc.load_k
-        coul, visc, inv_smooth = jc.coulomb, jc.viscous, 1.0 / FRICTION_SMOOTHING_RADPS
-        mu, mv, inv_mu, inv_mv, inv_mr = self.mu, self.mv, self.inv_mu, self.inv_mv, self.inv_mr
-        du, duu, dv, dvv, dr_l, drr = self.du, self.duu, self.dv, self.dvv, self.dr, self.drr
-        munk, lift_k, lift_x = self.munk, self.lift, self.lift_x
         cos, sin, tanh = math.cos, math.sin, math.tanh
 
         def deriv(psi: float, u: float, v: float, r: float, w: float, i: float) -> tuple[
@@ -189,7 +192,7 @@ class BoatModel:
             i_new = i + sixth * (i1 + 2.0 * (i2 + i3) + i4)
         ur_new = u_new - (cos(psi_new) * cn + sin(psi_new) * ce)
         q_new = cq * w_new
-        thrust_total = jc.count * jc.rho * q_new * (q_new * inv_a - max(ur_new, 0.0))
+        thrust_total = rho_n * q_new * (q_new * inv_a - max(ur_new, 0.0))
         inv_dt = 1.0 / dt
         return BoatState(
             s.time_usec + dt_usec,
