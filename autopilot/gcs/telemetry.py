@@ -51,6 +51,11 @@ DATA_STREAMS: dict[int, tuple[int, ...]] = {
 }
 
 
+# Deadlines are sums of float intervals; without this slack a message whose interval
+# equals the tick period would now and then slip to the next tick on rounding alone.
+_SLACK_S = 1e-6
+
+
 class StreamSchedule:
     """The telemetry timetable of one link. Intervals in seconds; None = disabled."""
 
@@ -105,11 +110,11 @@ class StreamSchedule:
         """The ids of the messages due at `now`, each at most once, advancing their deadlines."""
         ready = []
         for msg_id, interval in self._interval.items():
-            if interval is None or now < self._next[msg_id]:
+            if interval is None or now + _SLACK_S < self._next[msg_id]:
                 continue
             ready.append(msg_id)
             next_due = self._next[msg_id] + interval
-            self._next[msg_id] = next_due if next_due > now else now + interval
+            self._next[msg_id] = next_due if next_due + _SLACK_S > now else now + interval
         return ready
 
     def _set(self, msg_id: int, interval: float, now: float) -> None:
