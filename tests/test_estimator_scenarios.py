@@ -143,7 +143,9 @@ def simulate(
 
 
 def config(**overrides: Any) -> EstimatorConfig:
-    base = EstimatorConfig(mag_declination_deg=DECLINATION_DEG, mag_offset_gauss=MAG_OFFSET)
+    base = EstimatorConfig(
+        mag_declination_deg=DECLINATION_DEG, mag_offset_gauss=MAG_OFFSET, gps_delay_s=0.0
+    )
     return dataclasses.replace(base, **overrides)
 
 

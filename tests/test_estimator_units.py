@@ -232,3 +232,22 @@ def test_magnetic_disturbance_is_gated_then_reset_after_a_long_run() -> None:
     assert est.counters["mag_gated"] == cfg.mag_reset_after and est.counters["mag_resets"] == 1
     assert est.nav_state().yaw_rad == pytest.approx(math.pi / 2, abs=1e-6)
     assert est.on_mag(MagSample(t + 20_000, east_field)) is None
+
+
+def test_gps_delay_is_compensated_along_the_velocity() -> None:
+    est = Estimator(EstimatorConfig(gps_delay_s=0.1), ORIGIN)
+    speed = 2.0
+    east_field = (0.0, -0.25, 0.40)  # heading east, the way the boat moves
+    for i in range(1001):
+        t = i * 10_000
+        assert est.on_imu(imu(t)) is None
+        if i % 2 == 0:
+            assert est.on_mag(MagSample(t, east_field)) is None
+        if i % 20 == 0:
+            measured_at = t * 1e-6 - 0.1
+            lat, lon, _ = ORIGIN.to_geodetic(0.0, speed * measured_at)
+            gps = GpsFix(t, lat, lon, 0.0, 0.0, speed, 0.0, 1.5, 3.0, 3, 10)
+            assert est.on_gps(gps) is None
+    nav = est.nav_state()
+    assert nav.east_m == pytest.approx(speed * 10.0, abs=0.02)  # the fix itself lags by 0.2 m
+    assert nav.vel_east_mps == pytest.approx(speed, abs=0.01)

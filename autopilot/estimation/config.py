@@ -44,6 +44,9 @@ class EstimatorConfig:
     gps_max_eph_m: float = bounded(
         30.0, lo=0.0, lo_open=True, unit="m", doc="fixes less accurate than this are refused"
     )
+    gps_delay_s: float = bounded(
+        0.1, lo=0.0, hi=1.0, unit="s", doc="how long before its time_usec a fix was measured"
+    )
     gps_vel_std_mps: float = bounded(0.2, lo=0.0, lo_open=True, unit="m/s")
     gps_min_fix_type: int = bounded(3, lo=2, hi=8, doc="GPS_FIX_TYPE: 2 accepts 2D fixes")
     gps_min_satellites: int = bounded(4, lo=0, hi=64)

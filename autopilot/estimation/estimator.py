@@ -146,8 +146,9 @@ class Estimator:
             self._gps_fused_usec = s.time_usec
             return None
         if self._imu_usec is not None:
-            # The fix was taken at its own time: move it to the filter's time along the velocity.
-            lag_s = (self._imu_usec - s.time_usec) * 1e-6
+            # The fix says where the boat was gps_delay_s before its time_usec: carry it to
+            # the filter's time along the velocity.
+            lag_s = (self._imu_usec - s.time_usec) * 1e-6 + self.config.gps_delay_s
             north += flt.x[VN, 0] * lag_s
             east += flt.x[VE, 0] * lag_s
         notes = [
