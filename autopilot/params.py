@@ -76,8 +76,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         integral=True,
     ),
     # The heading loop: heading error -> nozzle fraction.
-    _p("HDG_KP", 1.2, 0.0, 20.0, "1/rad", "Heading loop proportional gain K_pc"),
-    _p("HDG_KI", 0.05, 0.0, 20.0, "1/(rad s)", "Heading loop integral gain K_ic"),
+    _p("HDG_KP", 3.0, 0.0, 20.0, "1/rad", "Heading loop proportional gain K_pc"),
+    _p("HDG_KI", 0.2, 0.0, 20.0, "1/(rad s)", "Heading loop integral gain K_ic"),
     _p("HDG_KD", 0.3, 0.0, 20.0, "s/rad", "Heading loop derivative gain K_dc"),
     _p(
         "HDG_FORM",
@@ -123,6 +123,14 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     # Steering: nozzle limits and the waterjet's need for thrust to steer.
     _p("NOZZLE_MAX", 1.0, 0.05, 1.0, "", "Largest nozzle command, fraction of full angle"),
     _p("NOZZLE_SLEW", 4.0, 0.1, 100.0, "1/s", "Fastest nozzle command change, fraction per second"),
+    _p(
+        "HDG_SP_SLEW",
+        30.0,
+        1.0,
+        720.0,
+        "deg/s",
+        "Fastest change of the heading setpoint fed to the heading PID",
+    ),
     _p("STEER_MIN_THR", 0.25, 0.0, 1.0, "", "Least throttle while the heading error is large"),
     _p("STEER_ERR_DEG", 30.0, 1.0, 180.0, "deg", "Heading error above which STEER_MIN_THR holds"),
     # Guidance: line-of-sight path following, approach, loiter.

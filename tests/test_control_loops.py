@@ -34,7 +34,8 @@ def nav(yaw_deg: float = 0.0, speed: float = 0.0, course_deg: float | None = Non
 
 
 def params(**overrides: float) -> Params:
-    base = {"HDG_KI": 0.0, "HDG_KD": 0.0, "SPD_KI": 0.0}
+    # Integral and setpoint ramp off so one tick shows the proportional response alone.
+    base = {"HDG_KI": 0.0, "HDG_KD": 0.0, "SPD_KI": 0.0, "HDG_SP_SLEW": 720.0}
     base.update(overrides)
     return Params(overrides=base)
 
@@ -227,3 +228,22 @@ def test_heading_loop_turns_a_yaw_model_without_overshoot_beyond_10_percent() ->
         peak = max(peak, yaw)
     assert yaw == pytest.approx(target, abs=math.radians(2.0))
     assert peak < target * 1.10
+
+
+def test_heading_setpoint_is_ramped_at_hdg_sp_slew() -> None:
+    c = Controllers(params(HDG_SP_SLEW=30.0))
+    desired = []
+    for k in range(1, 5):
+        c.update(nav(0.0, 1.0), sp(1.0, 90.0), None, k * TS_US)
+        desired.append(math.degrees(c.heading_terms.desired))
+    assert desired == pytest.approx([0.9, 1.8, 2.7, 3.6])
+
+
+def test_heading_gain_change_during_a_large_error_is_bumpless() -> None:
+    p = params(HDG_KP=2.0, NOZZLE_SLEW=100.0)
+    c = Controllers(p)
+    for k in range(1, 10):
+        before = c.update(nav(0.0, 1.0), sp(1.0, 20.0), None, k * TS_US).nozzle
+    assert p.set("HDG_KP", 5.0) is None  # moves the error clamp too
+    after = c.update(nav(0.0, 1.0), sp(1.0, 20.0), None, 10 * TS_US).nozzle
+    assert abs(after - before) < 0.01

@@ -138,6 +138,7 @@ class Controllers:
             1, params["RPM_KP"], params["RPM_KI"], 0.0, ts, output_limits=(-1.0, 1.0)
         )
         self._nozzle = 0.0
+        self._yaw_ref = 0.0  # the rate-limited heading setpoint the PID follows
         self._last_time_usec: int | None = None
         self._pending: ActuatorCommand | None = None
         self._active = False  # False after idle/reset: the next tick starts the PIDs bumplessly
@@ -300,7 +301,17 @@ class Controllers:
                 throttle = max(throttle, p["STEER_MIN_THR"])
             # The loop's output is the yaw effect wanted; the nozzle is its sign-flipped
             # image astern, so a bucket change carries the same effect over.
-            yaw_sp, yaw = setpoint.yaw_rad, nav.yaw_rad
+            yaw = nav.yaw_rad
+            if not self._heading_active:
+                self._yaw_ref = yaw
+            # The PID sees a ramp toward the setpoint, not its steps: a step's D kick is
+            # clipped by the output limit while its undoing next tick is not, and the
+            # incremental forms would then swing to the opposite limit.
+            ramp = math.radians(p["HDG_SP_SLEW"]) * dt
+            self._yaw_ref = wrap_pi(
+                self._yaw_ref + max(-ramp, min(ramp, wrap_pi(setpoint.yaw_rad - self._yaw_ref)))
+            )
+            yaw_sp = self._yaw_ref
             if not self._heading_active and self._pending is not None:
                 start = -self._nozzle if self._astern else self._nozzle
                 self._heading.reset(output=start, setpoint=yaw_sp, measurement=yaw)
@@ -309,12 +320,12 @@ class Controllers:
             elif astern != self._astern:
                 self._heading.reset(output=self._heading.output, setpoint=yaw_sp, measurement=yaw)
             self._heading_active = True
-            effect = self._heading.update(setpoint.yaw_rad, nav.yaw_rad)
-            self._heading_last = (setpoint.yaw_rad, nav.yaw_rad)
+            effect = self._heading.update(yaw_sp, yaw)
+            self._heading_last = (yaw_sp, yaw)
             nozzle_wanted = -effect if astern else effect
             self.heading_terms = LoopTerms(
-                setpoint.yaw_rad,
-                nav.yaw_rad,
+                yaw_sp,
+                yaw,
                 0.0,
                 self._heading.p_term,
                 self._heading.i_term,
