@@ -130,6 +130,7 @@ class World:
                 f"duration_usec must be a positive multiple of the IMU period "
                 f"{self.imu_period_usec} us, got {duration_usec}"
             )
+        command = _clamped(command)
         imu: list[ImuSample] = []
         mag: list[MagSample] = []
         gps: list[GpsFix] = []
@@ -176,6 +177,19 @@ class World:
             vel_east_mps=state.vel_east_mps,
             vel_down_mps=0.0,
         )
+
+
+def _clamped(command: ActuatorCommand) -> ActuatorCommand:
+    """The command within the actuators' travel; a non-finite value is a caller's bug."""
+    values = (command.throttle, command.nozzle, command.bucket)
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"actuator command must be finite, got {command}")
+    throttle = min(max(command.throttle, 0.0), 1.0)
+    nozzle = min(max(command.nozzle, -1.0), 1.0)
+    bucket = min(max(command.bucket, 0.0), 1.0)
+    if (throttle, nozzle, bucket) == values:
+        return command
+    return ActuatorCommand(command.time_usec, throttle, nozzle, bucket)
 
 
 TRUTH_COLUMNS = (

@@ -144,3 +144,14 @@ def test_unreadable_config_is_a_config_error(tmp_path: Path) -> None:
     broken.write_text("[hull\nmass_kg = 4")
     with pytest.raises(ConfigError, match="invalid TOML"):
         load_boat_config(broken)
+
+
+def test_commands_beyond_the_actuator_travel_are_clamped() -> None:
+    config = load_boat_config()
+    wild, tame = World(config, HOME, seed=6), World(config, HOME, seed=6)
+    for _ in range(50):
+        wild.advance(ActuatorCommand(0, 3.0, -7.0, -1.0), 30000)
+        tame.advance(ActuatorCommand(0, 1.0, -1.0, 0.0), 30000)
+    assert wild.state == tame.state
+    with pytest.raises(ValueError, match="finite"):
+        wild.advance(ActuatorCommand(0, float("nan"), 0.0, 0.0), 30000)
