@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import statistics
+import subprocess
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -203,3 +207,27 @@ def test_wrap_pi_range() -> None:
     assert wrap_pi(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
     for k in range(-20, 21):
         assert -math.pi < wrap_pi(k * 0.7) <= math.pi
+
+
+def test_validate_cli_passes_writes_plots_and_reports_json(tmp_path: Path) -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "sitl.validate", "--plot", str(tmp_path), "--json"],
+        capture_output=True, text=True, timeout=60, check=False,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    report = json.loads(result.stdout)
+    assert report["passed"] is True
+    assert set(report["checks"]) == {
+        "thrust_vs_rpm", "power_vs_rpm", "speed_vs_throttle", "turning_circle", "zigzag_20_20",
+        "no_thrust_no_turn", "bucket_reverses"}
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == [
+        "speed_throttle.png", "thrust_power.png", "turning_circle.png", "zigzag.png"]
+
+
+def test_validate_cli_rejects_a_bad_config_in_one_line(tmp_path: Path) -> None:
+    bad = tmp_path / "boat.toml"
+    bad.write_text("[hull]\nmass_kg = 0.0\n")
+    result = subprocess.run([sys.executable, "-m", "sitl.validate", "--config", str(bad)],
+                            capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and "hull.mass_kg" in result.stderr
