@@ -24,6 +24,7 @@ from autopilot.gcs.identity import (
 from autopilot.gcs.mission_protocol import MissionProtocol, decode_item, encode_item
 from autopilot.gcs.params_protocol import ParamsProtocol
 from autopilot.gcs.server import GcsServer
+from autopilot.gcs.service import GcsLink, GcsService
 from autopilot.gcs.telemetry import DATA_STREAMS, DEFAULT_RATES_HZ, StreamSchedule, Telemetry
 from autopilot.gcs.vehicle_api import (
     MAV_STATE_ACTIVE,
@@ -55,7 +56,9 @@ __all__ = [
     "STEERING",
     "Command",
     "CommandHandler",
+    "GcsLink",
     "GcsServer",
+    "GcsService",
     "MissionProtocol",
     "ParamsProtocol",
     "Reply",
