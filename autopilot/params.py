@@ -76,8 +76,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         integral=True,
     ),
     # The heading loop: heading error -> nozzle fraction.
-    _p("HDG_KP", 1.2, 0.0, 20.0, "1/rad", "Heading loop proportional gain K_pc"),
-    _p("HDG_KI", 0.05, 0.0, 20.0, "1/(rad s)", "Heading loop integral gain K_ic"),
+    _p("HDG_KP", 3.0, 0.0, 20.0, "1/rad", "Heading loop proportional gain K_pc"),
+    _p("HDG_KI", 0.2, 0.0, 20.0, "1/(rad s)", "Heading loop integral gain K_ic"),
     _p("HDG_KD", 0.3, 0.0, 20.0, "s/rad", "Heading loop derivative gain K_dc"),
     _p(
         "HDG_FORM",

@@ -97,16 +97,6 @@ def _start(
     pid.reset(output=base, setpoint=setpoint, measurement=measurement)
 
 
-def _reseat(pid: AnyPID, last: tuple[float, float] | None) -> None:
-    """Refill the memories with the last error after its clamp moved (KP or limit change).
-
-    The error clamp depends on K_pc and the output limit; without this the next
-    increment would see the clamp's step as an error step and kick the output.
-    """
-    if last is not None:
-        pid.reset(output=pid.output, setpoint=last[0], measurement=last[1])
-
-
 class Controllers:
     """Speed, heading and RPM loops; `update` is one control tick.
 
@@ -174,7 +164,6 @@ class Controllers:
                 )
             else:
                 self._speed.set_gains(*self._gains("SPD"))
-                _reseat(self._speed, self._speed_last)
         elif name in _HEADING_PARAMS:
             if int(p["HDG_FORM"]) != self._form(self._heading):
                 self._heading = _replace_form(
@@ -187,7 +176,6 @@ class Controllers:
                 )
             else:
                 self._heading.set_gains(*self._gains("HDG"))
-                _reseat(self._heading, self._heading_last)
         elif name in _RPM_PARAMS:
             self._rpm.set_gains(p["RPM_KP"], p["RPM_KI"], 0.0)
         elif name == "CTRL_TS":
@@ -196,20 +184,10 @@ class Controllers:
                 pid.set_gains(kp, ki, kd, ts)
         elif name == "NOZZLE_MAX":
             self._heading.set_output_limits(-value, value)
-            _reseat(self._heading, self._heading_last)
 
-    # The incremental PIDs store the limited output, so an error whose P alone would
-    # saturate the actuator loses that P once the error shrinks: the loop then stops
-    # short and creeps in on the integral. Clamping the error to what P can use keeps
-    # the output off the limit (the usual error saturation of heading autopilots).
-
-    def _heading_error(self, error: float) -> float:
-        limit = self._params["NOZZLE_MAX"] / max(self._params["HDG_KP"], 1e-6)
-        return max(-limit, min(limit, wrap_pi(error)))
-
-    def _speed_error(self, error: float) -> float:
-        limit = 1.0 / max(self._params["SPD_KP"], 1e-6)
-        return max(-limit, min(limit, error))
+    # Heading error wraps to (-pi, pi]: from 179 to -179 degrees is 2 degrees, not 358.
+    _heading_error = staticmethod(wrap_pi)
+    _speed_error = None
 
     @staticmethod
     def _form(pid: AnyPID) -> int:

@@ -17,12 +17,24 @@ eq. (11), so it sees the measurement of the previous sample):
 which is eq. (37) with its terms regrouped as differences, so an angle hook
 can wrap each of them.
 
-Both keep m[n-1] as the state, so three things come for free and are kept
-exact: the stored output is the *limited* output (anti-windup that leaves
-saturation as soon as the increment changes sign), a gain change only changes
-future increments (bumpless), and starting from a given output is just setting
-m[n-1]. With the derivative filter off (the default) and no limits, the update
-is the paper's equation term for term.
+Both keep m[n-1] as the state, so a gain change only changes future
+increments (bumpless) and starting from a given output is just setting
+m[n-1]. With the derivative filter off (the default) and no limits, the
+update is the paper's equation term for term.
+
+Anti-windup differs by form, because their P and D differ:
+- velocity form: m[n-1] is the limited output, so the state never leaves the
+  limits and the output leaves saturation as soon as the increment changes
+  sign. P and D act on the measurement, so a setpoint step gives no kick that
+  the limit could distort.
+- positional form: P and D act on the error, so a setpoint step kicks. If the
+  stored state were the limited output, the clipped part of the kick would come
+  back as an opposite swing on the next sample, and a long proportional
+  saturation would wind the implied integral *down*. So m[n-1] stays the
+  unlimited sum of eq. (30), and the integral is held (conditional
+  integration): while the output is limited it takes no step further into the
+  limit. The integral therefore stays what the limited output needs, and the
+  output leaves saturation within one sample of the error changing sign.
 
 Update cost matters (it runs every tick): plain floats, no allocation.
 """
@@ -51,6 +63,8 @@ def _check_finite(**values: float) -> None:
 class _DiscretePID(ABC):
     """What both forms share: gains, period, limits, the derivative filter, the state."""
 
+    _state_is_output = True  # m[n-1] holds the limited output (see the module doc)
+
     def __init__(
         self,
         kp: float,
@@ -63,7 +77,7 @@ class _DiscretePID(ABC):
         error_hook: ErrorHook | None = None,
     ) -> None:
         self._error_hook = error_hook
-        self._m1 = 0.0
+        self._m1 = self._out = 0.0
         self._lo = -math.inf
         self._hi = math.inf
         self.set_output_limits(*output_limits)
@@ -110,7 +124,9 @@ class _DiscretePID(ABC):
         if math.isnan(lo_f) or math.isnan(hi_f) or lo_f >= hi_f:
             raise ValueError(f"output limits must satisfy lo < hi, got ({lo}, {hi})")
         self._lo, self._hi = lo_f, hi_f
-        self._m1 = min(max(self._m1, lo_f), hi_f)
+        self._out = min(max(self._out, lo_f), hi_f)
+        if self._state_is_output:
+            self._m1 = self._out
 
     def _set_coefficients(self, kp: float, ki: float, kd: float, ts: float) -> None:
         _check_finite(kp=kp, ki=ki, kd=kd, ts=ts)
@@ -130,7 +146,8 @@ class _DiscretePID(ABC):
 
     @property
     def output(self) -> float:
-        return self._m1
+        """The (limited) output of the last update."""
+        return self._out
 
     @property
     def p_term(self) -> float:
@@ -166,6 +183,8 @@ class _DiscretePID(ABC):
 class PositionalPID(_DiscretePID):
     """Eq. (29)/(30): the positional form, as the block diagram of Fig. 12."""
 
+    _state_is_output = False
+
     def reset(
         self, output: float = 0.0, setpoint: float | None = None, measurement: float | None = None
     ) -> None:
@@ -179,7 +198,7 @@ class PositionalPID(_DiscretePID):
         e = 0.0
         if setpoint is not None and measurement is not None:
             e = self._error(setpoint, measurement)
-        self._m1 = self._limit(float(output))
+        self._m1 = self._out = self._limit(float(output))
         self._e1 = self._e2 = e
         self._p = self._kp * e
         self._d = 0.0
@@ -193,25 +212,35 @@ class PositionalPID(_DiscretePID):
         hook = self._error_hook
         e = setpoint - measurement if hook is None else hook(setpoint - measurement)
         e1 = self._e1
+        di = self._ki_ts * e1  # this sample's integral step: eq. (11) sees e[n-1]
         if self._alpha == 0.0:
             d = self._kd_ts * (e - e1)
             m = self._m1 + self._q0 * e + self._q1 * e1 + self._q2 * self._e2
         else:
             d_prev = self._d
             d = self._alpha * d_prev + (1.0 - self._alpha) * self._kd_ts * (e - e1)
-            m = self._m1 + self._kp * (e - e1) + self._ki_ts * e1 + (d - d_prev)
+            m = self._m1 + self._kp * (e - e1) + di + (d - d_prev)
+        # Conditional integration: while limited, the integral takes no step further
+        # into the limit. P and D stay in m[n-1], so a kick that was clipped is not
+        # "undone" by an opposite swing on the next sample.
+        out = m
         if m > self._hi:
-            m = self._hi
+            if di > 0.0:
+                m -= di
+            out = self._hi if m > self._hi else m
         elif m < self._lo:
-            m = self._lo
+            if di < 0.0:
+                m -= di
+            out = self._lo if m < self._lo else m
         p = self._kp * e
         self._p = p
         self._d = d
         self._i = m - p - d
         self._m1 = m
+        self._out = out
         self._e2 = e1
         self._e1 = e
-        return m
+        return out
 
 
 class VelocityPID(_DiscretePID):
@@ -228,7 +257,7 @@ class VelocityPID(_DiscretePID):
         """
         _check_finite(output=output)
         c = 0.0 if measurement is None else float(measurement)
-        self._m1 = self._limit(float(output))
+        self._m1 = self._out = self._limit(float(output))
         self._c1 = c
         self._p = self._d = 0.0
         self._i = self._m1
@@ -257,7 +286,7 @@ class VelocityPID(_DiscretePID):
         self._p = p
         self._d = d
         self._i = m - p - d
-        self._m1 = m
+        self._m1 = self._out = m
         self._c1 = measurement
         return m
 
