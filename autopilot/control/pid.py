@@ -77,7 +77,7 @@ class _DiscretePID(ABC):
         error_hook: ErrorHook | None = None,
     ) -> None:
         self._error_hook = error_hook
-        self._m1 = self._out = 0.0
+        self._m1 = 0.0
         self._lo = -math.inf
         self._hi = math.inf
         self.set_output_limits(*output_limits)
@@ -87,7 +87,7 @@ class _DiscretePID(ABC):
         self._tau = derivative_tau_s
         self._kp = self._ki = self._kd = self._ts = 0.0
         self._set_coefficients(kp, ki, kd, ts)
-        self._p = self._i = self._d = 0.0
+        self._d = 0.0
         self.reset()
 
     # --- configuration -------------------------------------------------------------------
@@ -124,9 +124,8 @@ class _DiscretePID(ABC):
         if math.isnan(lo_f) or math.isnan(hi_f) or lo_f >= hi_f:
             raise ValueError(f"output limits must satisfy lo < hi, got ({lo}, {hi})")
         self._lo, self._hi = lo_f, hi_f
-        self._out = min(max(self._out, lo_f), hi_f)
         if self._state_is_output:
-            self._m1 = self._out
+            self._m1 = min(max(self._m1, lo_f), hi_f)
 
     def _set_coefficients(self, kp: float, ki: float, kd: float, ts: float) -> None:
         _check_finite(kp=kp, ki=ki, kd=kd, ts=ts)
@@ -145,21 +144,23 @@ class _DiscretePID(ABC):
     # --- outputs of the last update ------------------------------------------------------
 
     @property
+    @abstractmethod
     def output(self) -> float:
         """The (limited) output of the last update."""
-        return self._out
 
     @property
+    @abstractmethod
     def p_term(self) -> float:
-        return self._p
+        """The proportional contribution to the last output."""
 
     @property
+    @abstractmethod
     def i_term(self) -> float:
-        """The integral's share: output minus P and D, so it is the limited integral."""
-        return self._i
+        """The integral contribution to the last output."""
 
     @property
     def d_term(self) -> float:
+        """The derivative contribution to the last output (filtered when the filter is on)."""
         return self._d
 
     def _limit(self, m: float) -> float:
@@ -198,11 +199,9 @@ class PositionalPID(_DiscretePID):
         e = 0.0
         if setpoint is not None and measurement is not None:
             e = self._error(setpoint, measurement)
-        self._m1 = self._out = self._limit(float(output))
+        self._m1 = self._limit(float(output))
         self._e1 = self._e2 = e
-        self._p = self._kp * e
         self._d = 0.0
-        self._i = self._m1 - self._p
 
     def _error(self, setpoint: float, measurement: float) -> float:
         hook = self._error_hook
@@ -223,24 +222,38 @@ class PositionalPID(_DiscretePID):
         # Conditional integration: while limited, the integral takes no step further
         # into the limit. P and D stay in m[n-1], so a kick that was clipped is not
         # "undone" by an opposite swing on the next sample.
-        out = m
-        if m > self._hi:
+        hi = self._hi
+        lo = self._lo
+        if m > hi:
             if di > 0.0:
                 m -= di
-            out = self._hi if m > self._hi else m
-        elif m < self._lo:
+            out = hi if m > hi else m
+        elif m < lo:
             if di < 0.0:
                 m -= di
-            out = self._lo if m < self._lo else m
-        p = self._kp * e
-        self._p = p
+            out = lo if m < lo else m
+        else:
+            out = m
         self._d = d
-        self._i = m - p - d
         self._m1 = m
-        self._out = out
         self._e2 = e1
         self._e1 = e
         return out
+
+    # The terms are derived on demand rather than stored every tick.
+
+    @property
+    def output(self) -> float:
+        return min(max(self._m1, self._lo), self._hi)
+
+    @property
+    def p_term(self) -> float:
+        return self._kp * self._e1
+
+    @property
+    def i_term(self) -> float:
+        """The integral: the unlimited sum less P and D."""
+        return self._m1 - self._kp * self._e1 - self._d
 
 
 class VelocityPID(_DiscretePID):
@@ -257,10 +270,9 @@ class VelocityPID(_DiscretePID):
         """
         _check_finite(output=output)
         c = 0.0 if measurement is None else float(measurement)
-        self._m1 = self._out = self._limit(float(output))
+        self._m1 = self._limit(float(output))
         self._c1 = c
-        self._p = self._d = 0.0
-        self._i = self._m1
+        self._dc = self._d = 0.0
 
     def update(self, setpoint: float, measurement: float) -> float:
         c1 = self._c1
@@ -277,18 +289,29 @@ class VelocityPID(_DiscretePID):
         d = -self._kd_ts * dc
         if self._alpha != 0.0:
             d = self._alpha * d_prev + (1.0 - self._alpha) * d
-        p = -self._kp * dc
-        m = self._m1 + self._ki_ts * e_int + p + d - d_prev
+        m = self._m1 + self._ki_ts * e_int - self._kp * dc + d - d_prev
         if m > self._hi:
             m = self._hi
         elif m < self._lo:
             m = self._lo
-        self._p = p
+        self._dc = dc
         self._d = d
-        self._i = m - p - d
-        self._m1 = self._out = m
+        self._m1 = m
         self._c1 = measurement
         return m
+
+    @property
+    def output(self) -> float:
+        return self._m1
+
+    @property
+    def p_term(self) -> float:
+        return -self._kp * self._dc
+
+    @property
+    def i_term(self) -> float:
+        """The integral's share: the limited output less P and D."""
+        return self._m1 + self._kp * self._dc - self._d
 
 
 FORM_POSITIONAL = 0
