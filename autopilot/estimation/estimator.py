@@ -14,7 +14,7 @@ import math
 
 from autopilot.estimation.attitude import TiltEstimator, mag_heading
 from autopilot.estimation.config import EstimatorConfig
-from autopilot.estimation.ekf import BG, DIM_X, VE, VN, YAW, E, N, NavFilter
+from autopilot.estimation.ekf import BG, VE, VN, YAW, E, N, NavFilter
 from autopilot.estimation.gating import Gate, nis_1d, nis_2d
 from autopilot.estimation.health import (
     EKF_ATTITUDE,
@@ -106,7 +106,7 @@ class Estimator:
             # Integrating across a long gap would extrapolate one sample over it: keep the
             # state, let the covariance grow for the time that passed, and start afresh.
             self._filter.inflate(dt)
-            self._yaw_rate = self._tilt.yaw_rate(s.gyro_radps) - x[BG, 0]
+            self._yaw_rate = self._tilt.yaw_rate(s.gyro_radps) - x[BG]
             self.counters["imu_gaps"] += 1
             return self._note(
                 f"IMU gap {dt:.3f} s > {self.config.imu_max_gap_s:g} s: prediction reference reset"
@@ -114,8 +114,8 @@ class Estimator:
         if self._gps_usec is None or s.time_usec - self._gps_usec > _GPS_ACCEL_HOLD_USEC:
             # No fresh GPS: fade the boat's last known acceleration rather than hold it.
             self._gps_fwd_accel *= 1.0 - dt / (self.config.gps_accel_time_constant_s + dt)
-        yaw = x[YAW, 0]
-        forward_speed = x[VN, 0] * math.cos(yaw) + x[VE, 0] * math.sin(yaw)
+        yaw = x[YAW]
+        forward_speed = x[VN] * math.cos(yaw) + x[VE] * math.sin(yaw)
         self._tilt.update(
             s.accel_mps2, s.gyro_radps, dt, self._gps_fwd_accel, forward_speed * self._yaw_rate
         )
@@ -123,7 +123,7 @@ class Estimator:
         if dt > 0.0:
             accel_fwd, accel_right = self._tilt.level_accel(s.accel_mps2)
             self._filter.predict(accel_fwd, accel_right, yaw_rate, dt)
-        self._yaw_rate = yaw_rate - x[BG, 0]
+        self._yaw_rate = yaw_rate - x[BG]
         return None
 
     def on_gps(self, s: GpsFix) -> str | None:
@@ -149,8 +149,8 @@ class Estimator:
             # The fix says where the boat was gps_delay_s before its time_usec: carry it to
             # the filter's time along the velocity.
             lag_s = (self._imu_usec - s.time_usec) * 1e-6 + self.config.gps_delay_s
-            north += flt.x[VN, 0] * lag_s
-            east += flt.x[VE, 0] * lag_s
+            north += flt.x[VN] * lag_s
+            east += flt.x[VE] * lag_s
         notes = [
             self._gps_position(north, east, pos_var, s.time_usec),
             self._gps_velocity(s.vel_north_mps, s.vel_east_mps),
@@ -212,13 +212,13 @@ class Estimator:
         now = self.time_usec if self._imu_usec is not None else (self._gps_usec or 0)
         return NavState(
             time_usec=self.time_usec,
-            north_m=float(x[N, 0]),
-            east_m=float(x[E, 0]),
-            vel_north_mps=float(x[VN, 0]),
-            vel_east_mps=float(x[VE, 0]),
-            yaw_rad=float(x[YAW, 0]),
+            north_m=float(x[N]),
+            east_m=float(x[E]),
+            vel_north_mps=float(x[VN]),
+            vel_east_mps=float(x[VE]),
+            yaw_rad=float(x[YAW]),
             yaw_rate_radps=float(self._yaw_rate),
-            gyro_bias_z_radps=float(x[BG, 0]),
+            gyro_bias_z_radps=float(x[BG]),
             position_std_m=pos_std,
             yaw_std_rad=yaw_std,
             position_healthy=self._position_healthy(now, pos_std),
@@ -230,12 +230,12 @@ class Estimator:
         if self.origin is None or not self.position_initialised:
             return None
         x = self._filter.x
-        lat, lon, _ = self.origin.to_geodetic(float(x[N, 0]), float(x[E, 0]))
+        lat, lon, _ = self.origin.to_geodetic(float(x[N]), float(x[E]))
         return lat, lon
 
     def state_vector(self) -> tuple[float, ...]:
         """The whole filter state (see `ekf` for the layout), e.g. for logs and replay checks."""
-        return tuple(float(self._filter.x[i, 0]) for i in range(DIM_X))
+        return tuple(self._filter.x)
 
     def health(self, now_usec: int) -> EstimatorHealth:
         cfg = self.config
@@ -342,7 +342,7 @@ class Estimator:
         if dt > self.config.gps_timeout_s:
             self._gps_fwd_accel = 0.0
             return
-        yaw = self._filter.x[YAW, 0]
+        yaw = self._filter.x[YAW]
         an = (s.vel_north_mps - previous[0]) / dt
         ae = (s.vel_east_mps - previous[1]) / dt
         forward = an * math.cos(yaw) + ae * math.sin(yaw)
