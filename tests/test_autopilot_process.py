@@ -11,8 +11,6 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
 from autopilot_harness import (
     HOME_LAT_DEG,
     HOME_LON_DEG,
@@ -20,6 +18,7 @@ from autopilot_harness import (
     is_type,
     read_tlog,
 )
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
 VEHICLE_SYSID, VEHICLE_COMPID = 1, 1
 HOLD, ARMED_FLAG, CUSTOM_MODE_FLAG = 4, mav.MAV_MODE_FLAG_SAFETY_ARMED, 1
@@ -89,8 +88,9 @@ def boat(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Autopilot]:
         ap.sync()
         prearm = mav.MAV_SYS_STATUS_PREARM_CHECK
         ready = ap.expect(
-            lambda m: m.get_type() == "SYS_STATUS"
-            and bool(m.onboard_control_sensors_health & prearm),
+            lambda m: (
+                m.get_type() == "SYS_STATUS" and bool(m.onboard_control_sensors_health & prearm)
+            ),
             since=0,
             timeout_s=10.0,
         )
@@ -150,9 +150,7 @@ def upload(ap: Autopilot, items: list[mav.MAVLink_mission_item_int_message]):  #
     )
     index = since
     for _ in range(len(items) + 1):
-        reply = ap.expect(
-            lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK"), index
-        )
+        reply = ap.expect(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK"), index)
         assert reply is not None, "the upload stalled"
         index = ap.gcs_inbox.index(reply) + 1
         if reply.get_type() == "MISSION_ACK":
@@ -200,9 +198,7 @@ def test_invalid_mission_is_refused_and_the_old_one_kept(
 
 
 def param_value(ap: Autopilot, name: str):  # type: ignore[no-untyped-def]
-    read = mav.MAVLink_param_request_read_message(
-        VEHICLE_SYSID, VEHICLE_COMPID, name.encode(), -1
-    )
+    read = mav.MAVLink_param_request_read_message(VEHICLE_SYSID, VEHICLE_COMPID, name.encode(), -1)
     reply, _ = ap.request(read, is_type("PARAM_VALUE", param_id=name))
     assert reply is not None, f"no PARAM_VALUE for {name}"
     return reply

@@ -1,0 +1,223 @@
+"""Bad input from outside the real autopilot process: non-finite and out-of-range samples,
+time going backwards, UDP garbage on both links, a silent simulator, and bad command lines.
+
+Each test has its own process because each asserts its own counters in summary.json.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+from pathlib import Path
+
+import pytest
+from autopilot_harness import (
+    HOST,
+    QUICK_WATCHDOG_TOML,
+    Autopilot,
+    Frame,
+    home_fix,
+    recv_until,
+    run_cli,
+    still_imu,
+)
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from drivers.samples import ImuSample
+
+NAN_GYRO = (math.nan, 0.0, 0.0)
+WARMUP_FRAMES = 20
+
+
+def with_nan_gyro(frame: Frame, index: int) -> Frame:
+    sample = frame.imu[index]
+    frame.imu[index] = ImuSample(sample.time_usec, sample.accel_mps2, NAN_GYRO)
+    return frame
+
+
+def stopped_summary(ap: Autopilot) -> dict[str, object]:
+    assert ap.stop() == 0, ap.stderr
+    assert "Traceback" not in ap.stderr
+    return ap.summary()
+
+
+def test_out_of_range_gps_is_rejected_counted_and_reported_once(tmp_path: Path) -> None:
+    # HIL_GPS carries latitude as int32 degE7, so NaN cannot reach the wire; 95 deg can.
+    bad_fixes = 4
+    with Autopilot(tmp_path) as ap:
+        ap.sync()
+        ap.run(WARMUP_FRAMES)
+        since = ap.mark()
+        for _ in range(bad_fixes):
+            frame = ap.still_frame(gps=False)
+            frame.gps = [home_fix(frame.last_sensor_usec, lat_deg=95.0)]
+            ap.step(frame)
+        ap.run(10)  # still answering, now with good fixes again
+        texts = [t for t in ap.texts_since(since) if "GPS rejected" in t]
+        assert len(texts) == 1 and "95" in texts[0], ap.texts_since(since)
+        summary = stopped_summary(ap)
+    assert summary["rejected_samples"] == {"gps": bad_fixes}
+    counters = summary["estimator_counters"]
+    assert isinstance(counters, dict) and counters["gps_bad"] == bad_fixes
+
+
+def test_nan_gyro_keeps_the_process_answering_and_is_reported_once(tmp_path: Path) -> None:
+    with Autopilot(tmp_path) as ap:
+        ap.sync()
+        ap.run(WARMUP_FRAMES)
+        since = ap.mark()
+        for _ in range(5):
+            ap.step(with_nan_gyro(ap.still_frame(), 1))
+        ap.run(10)
+        texts = [t for t in ap.texts_since(since) if "non-finite" in t]
+        assert len(texts) == 1 and "gyro" in texts[0], ap.texts_since(since)
+        stopped_summary(ap)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="drivers/hil.decode_frame drops a non-finite HIL_SENSOR before the Vehicle sees it "
+    "and autopilot/app.py counts frame.issues nowhere: summary.json shows no rejection",
+)
+def test_nan_gyro_samples_are_counted_in_the_summary(tmp_path: Path) -> None:
+    bad_samples = 5
+    with Autopilot(tmp_path) as ap:
+        ap.sync()
+        ap.run(WARMUP_FRAMES)
+        for _ in range(bad_samples):
+            ap.step(with_nan_gyro(ap.still_frame(), 1))
+        summary = stopped_summary(ap)
+    counters = summary["estimator_counters"]
+    rejected = summary["rejected_samples"]
+    assert isinstance(counters, dict) and isinstance(rejected, dict)
+    assert rejected.get("imu", 0) + counters["imu_bad"] >= bad_samples, summary
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="autopilot/app.py answers with frame.last_sensor_usec, the last *valid* IMU "
+    "sample, so a frame whose last HIL_SENSOR is NaN never gets the answer lockstep waits for",
+)
+def test_a_frame_ending_in_a_nan_sample_still_gets_its_lockstep_answer(tmp_path: Path) -> None:
+    with Autopilot(tmp_path) as ap:
+        ap.sync()
+        ap.run(WARMUP_FRAMES)
+        frame = with_nan_gyro(ap.still_frame(), -1)
+        ap.send_frame(frame)
+        assert ap.await_actuators(frame.last_sensor_usec, timeout_s=1.0) is not None
+
+
+def test_time_going_backwards_is_rejected_and_counted(tmp_path: Path) -> None:
+    with Autopilot(tmp_path) as ap:
+        ap.sync()
+        ap.run(WARMUP_FRAMES)
+        since = ap.mark()
+        now = ap.time_usec
+        # The same three instants again (a repeat), then a frame 100 ms in the past.
+        repeat = Frame([still_imu(now - 20_000), still_imu(now - 10_000), still_imu(now)])
+        ap.step(repeat)
+        past = Frame([still_imu(now - 100_000 + 10_000 * i) for i in range(3)])
+        ap.step(past)
+        ap.run(10)
+        texts = ap.texts_since(since)
+        imu_texts = [t for t in texts if t.startswith("IMU rejected")]
+        assert len(imu_texts) == 1 and "not after" in imu_texts[0], texts
+        summary = stopped_summary(ap)
+    rejected = summary["rejected_samples"]
+    counters = summary["estimator_counters"]
+    assert isinstance(rejected, dict) and isinstance(counters, dict)
+    assert rejected["imu"] == counters["imu_bad"] == 6
+    assert rejected["mag"] == counters["mag_bad"] == 6
+    assert counters["imu_gaps"] == 0  # the good frames after them carry straight on
+
+
+def test_udp_garbage_on_both_links_is_counted_and_the_process_keeps_answering(
+    tmp_path: Path,
+) -> None:
+    with Autopilot(tmp_path) as ap:
+        ap.sync()
+        ap.run(5)
+        header = bytes([0xFD, 9, 0, 0, 0, 255, 190, 0, 0, 0])  # a HEARTBEAT header
+        ap.send_gcs_raw(b"not mavlink at all")
+        ap.send_gcs_raw(header + bytes(11))  # the CRC cannot match
+        ap.send_sim_raw(b"\x00\x01\x02 noise")
+        ap.send_sim_raw(header[:6])  # cut short
+        ap.run(5)
+        # The ground-station link still answers requests after its garbage.
+        read = mav.MAVLink_param_request_read_message(1, 1, b"WP_RADIUS", -1)
+        reply, _ = ap.request(read, lambda m: m.get_type() == "PARAM_VALUE")
+        assert reply is not None
+        summary = stopped_summary(ap)
+    bad = summary["bad_packets"]
+    assert bad == {
+        "gcs0": {"bad_prefix": 1, "crc": 1},
+        "sim": {"bad_prefix": 1, "truncated": 1},
+    }
+
+
+def test_silent_simulator_heartbeats_go_on_and_the_silence_is_reported(tmp_path: Path) -> None:
+    with Autopilot(tmp_path, config_text=QUICK_WATCHDOG_TOML) as ap:
+        ap.sync()
+        ap.run(10)
+        since = ap.mark()
+        silent_from = time.monotonic()
+        heartbeats = []
+        # 2.6 s of silence: QGroundControl drops a vehicle after 3.5 s without heartbeats.
+        while time.monotonic() - silent_from < 2.6:
+            _match, fresh = recv_until(ap.gcs, ap.gcs_parser, lambda _m: False, 0.2)
+            ap.gcs_inbox.extend(fresh)
+            arrived = time.monotonic() - silent_from
+            heartbeats += [arrived for m in fresh if m.get_type() == "HEARTBEAT"]
+        texts = ap.texts_since(since)
+        assert any("Simulator silent" in t for t in texts), texts
+        assert len(heartbeats) >= 2, heartbeats
+        gaps = [b - a for a, b in zip([0.0, *heartbeats], [*heartbeats, 2.6], strict=True)]
+        assert max(gaps) < 1.6, heartbeats
+        # The simulator comes back: lockstep answers resume and the vehicle says so.
+        ap.run(5)
+        assert any("Simulator back" in t for t in ap.texts_since(since))
+        summary = stopped_summary(ap)
+    assert summary["sim_silences"] == 1
+
+
+# --- bad command lines -----------------------------------------------------------------------
+
+
+def assert_usage_error(args: list[str], mentions: str) -> None:
+    result = run_cli(args)
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and mentions in lines[0], result.stderr
+
+
+def test_missing_config_is_a_usage_error(tmp_path: Path) -> None:
+    assert_usage_error(
+        ["--config", str(tmp_path / "missing.toml"), "--log-dir", str(tmp_path)], "missing.toml"
+    )
+
+
+def test_sysid_zero_is_a_usage_error(tmp_path: Path) -> None:
+    assert_usage_error(["--sysid", "0", "--log-dir", str(tmp_path)], "sysid")
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="autopilot/__main__.py closes the links after asyncio.run() returned, on a closed "
+    "loop: RuntimeError traceback and exit 1 instead of the LinkError line and exit 2",
+)
+def test_bogus_sim_url_is_a_usage_error(tmp_path: Path) -> None:
+    assert_usage_error(["--sim", "bogus:1", "--log-dir", str(tmp_path)], "bogus:1")
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="autopilot/__main__.py closes the links after asyncio.run() returned, on a closed "
+    "loop: RuntimeError traceback and exit 1 instead of the LinkError line and exit 2",
+)
+def test_port_in_use_is_a_usage_error(tmp_path: Path) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind((HOST, 0))
+        port = taken.getsockname()[1]
+        assert_usage_error(["--sim", f"udpin:{HOST}:{port}", "--log-dir", str(tmp_path)], "in use")
