@@ -221,3 +221,37 @@ def test_port_in_use_is_a_usage_error(tmp_path: Path) -> None:
         taken.bind((HOST, 0))
         port = taken.getsockname()[1]
         assert_usage_error(["--sim", f"udpin:{HOST}:{port}", "--log-dir", str(tmp_path)], "in use")
+
+
+# --- non-finite command parameters -----------------------------------------------------------
+
+CONTRACT_COMMANDS = (400, 176, 300, 20, 192, 178, 179, 224, 410, 511, 512, 520, 246, 31000)
+# Those whose meaning is in their parameters: a non-finite one cannot be accepted.
+NEEDS_PARAMS = {400, 176, 178, 179, 192, 224, 246, 511, 512, 31000}
+
+
+def test_non_finite_command_params_get_an_ack_and_never_crash(tmp_path: Path) -> None:
+    with Autopilot(tmp_path) as ap:
+        ap.sync()
+        ap.run(WARMUP_FRAMES)
+        for command in CONTRACT_COMMANDS:
+            for value in (math.nan, math.inf, -math.inf):
+                params = [value] * 7
+                if command == 176:
+                    params[0] = 1.0  # custom mode enabled: the NaN is the mode itself
+                long = mav.MAVLink_command_long_message(1, 1, command, 0, *params)
+                ack, _ = ap.request(long, lambda m, c=command: _ack_for(m, c), timeout_s=1.0)
+                assert ack is not None, f"no COMMAND_ACK for {command} with {value}"
+                if command in NEEDS_PARAMS:
+                    assert ack.result != mav.MAV_RESULT_ACCEPTED, (command, value)
+                as_int = mav.MAVLink_command_int_message(
+                    1, 1, 0, command, 0, 0, *params[:4], 2**31 - 1, 2**31 - 1, value
+                )
+                ack, _ = ap.request(as_int, lambda m, c=command: _ack_for(m, c), timeout_s=1.0)
+                assert ack is not None, f"no COMMAND_ACK for COMMAND_INT {command} with {value}"
+        ap.run(5)
+        stopped_summary(ap)
+
+
+def _ack_for(msg: mav.MAVLink_message, command: int) -> bool:
+    return msg.get_type() == "COMMAND_ACK" and msg.command == command

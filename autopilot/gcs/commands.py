@@ -65,6 +65,14 @@ def valid_position(lat: float | None, lon: float | None) -> str | None:
     return None
 
 
+def whole_number(value: float) -> int | None:
+    """A float command parameter as an int, or None when it is not a finite whole number.
+
+    Parameters arrive from outside as any float, NaN and infinities included.
+    """
+    return int(value) if math.isfinite(value) and value == int(value) else None
+
+
 Handler = Callable[["CommandHandler", int, Command, VehicleSnapshot, float], Reply]
 
 
@@ -105,14 +113,14 @@ class CommandHandler:
         return self._outcome(cmd, self._vehicle.set_mode(RTL))
 
     def _set_mode(self, _link: int, cmd: Command, _s: VehicleSnapshot, _now: float) -> Reply:
-        base_mode, custom = cmd.params[0], cmd.params[1]
-        if not int(base_mode) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        base_mode, custom = whole_number(cmd.params[0]), cmd.params[1]
+        if base_mode is None or not base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return self.ack(cmd, mav.MAV_RESULT_DENIED, "set mode: only custom (Rover) modes")
         return self._outcome(cmd, self.set_mode(custom))
 
     def set_mode(self, custom_mode: float) -> str | None:
-        mode = int(custom_mode)
-        if mode != custom_mode or mode not in MODE_NAMES:
+        mode = whole_number(custom_mode)
+        if mode is None or mode not in MODE_NAMES:
             return f"mode {custom_mode:g} is not a Rover mode"
         return self._vehicle.set_mode(mode)
 
@@ -171,9 +179,9 @@ class CommandHandler:
         return self._send_message(cmd, mav.MAVLINK_MSG_ID_HOME_POSITION, s)
 
     def _get_interval(self, link: int, cmd: Command, _s: VehicleSnapshot, _now: float) -> Reply:
-        msg_id = int(cmd.params[0])
+        msg_id = whole_number(cmd.params[0])
         schedule = self._telemetry.schedule(link)
-        if not schedule.streams(msg_id):
+        if msg_id is None or not schedule.streams(msg_id):
             return self.ack(cmd, mav.MAV_RESULT_UNSUPPORTED)
         interval = schedule.interval_s(msg_id)
         interval_us = -1 if interval is None else round(interval * 1e6)
@@ -182,16 +190,20 @@ class CommandHandler:
         return reply
 
     def _set_interval(self, link: int, cmd: Command, _s: VehicleSnapshot, now: float) -> Reply:
-        msg_id, interval_us = int(cmd.params[0]), cmd.params[1]
+        msg_id, interval_us = whole_number(cmd.params[0]), cmd.params[1]
         schedule = self._telemetry.schedule(link)
-        reason = schedule.set_interval_us(msg_id, interval_us, now)
-        if reason is not None:
+        if msg_id is None or schedule.set_interval_us(msg_id, interval_us, now) is not None:
             # A message we never send is UNSUPPORTED; MAVSDK asks for many on connect.
             return self.ack(cmd, mav.MAV_RESULT_UNSUPPORTED)
         return self.ack(cmd, mav.MAV_RESULT_ACCEPTED)
 
     def _request_message(self, _link: int, cmd: Command, s: VehicleSnapshot, _now: float) -> Reply:
-        return self._send_message(cmd, int(cmd.params[0]), s)
+        msg_id = whole_number(cmd.params[0])
+        if msg_id is None:
+            return self.ack(
+                cmd, mav.MAV_RESULT_DENIED, f"param1 {cmd.params[0]:g} is not a message id"
+            )
+        return self._send_message(cmd, msg_id, s)
 
     def _capabilities(self, _link: int, cmd: Command, s: VehicleSnapshot, _now: float) -> Reply:
         return self._send_message(cmd, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, s)
