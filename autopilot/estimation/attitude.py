@@ -34,15 +34,32 @@ def tilt_from_accel(fx: float, fy: float, fz: float) -> tuple[float, float]:
 
 
 class TiltEstimator:
-    """Roll and pitch by a complementary filter: gyro at high frequency, accel at low."""
+    """Roll and pitch by a complementary filter: gyro at high frequency, accel at low.
 
-    __slots__ = ("_tau_s", "initialised", "pitch_rad", "roll_rad")
+    The sines and cosines of roll and pitch are kept with them: every IMU sample
+    needs them three times (the Euler rates, the yaw rate, levelling), and the tilt
+    only changes in `update`.
+    """
+
+    __slots__ = ("_cp", "_cr", "_pitch", "_roll", "_sp", "_sr", "_tau_s", "initialised")
 
     def __init__(self, time_constant_s: float) -> None:
         self._tau_s = time_constant_s
-        self.roll_rad = 0.0
-        self.pitch_rad = 0.0
+        self._set(0.0, 0.0)
         self.initialised = False
+
+    @property
+    def roll_rad(self) -> float:
+        return self._roll
+
+    @property
+    def pitch_rad(self) -> float:
+        return self._pitch
+
+    def _set(self, roll: float, pitch: float) -> None:
+        self._roll, self._pitch = roll, pitch
+        self._sr, self._cr = math.sin(roll), math.cos(roll)
+        self._sp, self._cp = math.sin(pitch), math.cos(pitch)
 
     def update(
         self,
@@ -64,27 +81,26 @@ class TiltEstimator:
         )
         if not self.initialised or dt_s <= 0.0:
             if not self.initialised:
-                self.roll_rad, self.pitch_rad = acc_roll, acc_pitch
+                self._set(acc_roll, acc_pitch)
                 self.initialised = True
             return
-        p, q, r = gyro
-        sr, cr = math.sin(self.roll_rad), math.cos(self.roll_rad)
-        tp = math.tan(self.pitch_rad)
-        roll_rate = p + (q * sr + r * cr) * tp
+        _, q, r = gyro
+        sr, cr = self._sr, self._cr
+        roll_rate = gyro[0] + (q * sr + r * cr) * (self._sp / self._cp)
         pitch_rate = q * cr - r * sr
         gain = dt_s / (self._tau_s + dt_s)
-        roll = self.roll_rad + roll_rate * dt_s
-        pitch = self.pitch_rad + pitch_rate * dt_s
-        self.roll_rad = roll + gain * wrap_angle(acc_roll - roll)
-        # Held short of vertical so that the yaw rate's 1/cos(pitch) stays finite.
-        self.pitch_rad = min(max(pitch + gain * (acc_pitch - pitch), -_PITCH_LIMIT), _PITCH_LIMIT)
+        roll = self._roll + roll_rate * dt_s
+        pitch = self._pitch + pitch_rate * dt_s
+        # Pitch held short of vertical so that the yaw rate's 1/cos(pitch) stays finite.
+        self._set(
+            roll + gain * wrap_angle(acc_roll - roll),
+            min(max(pitch + gain * (acc_pitch - pitch), -_PITCH_LIMIT), _PITCH_LIMIT),
+        )
 
     def yaw_rate(self, gyro: tuple[float, float, float]) -> float:
         """The rate of change of heading (Euler yaw rate) from the body rates."""
         _, q, r = gyro
-        return (q * math.sin(self.roll_rad) + r * math.cos(self.roll_rad)) / math.cos(
-            self.pitch_rad
-        )
+        return (q * self._sr + r * self._cr) / self._cp
 
     def level_accel(self, accel: tuple[float, float, float]) -> tuple[float, float]:
         """The specific force rotated into the level, heading-aligned frame: (forward, right).
@@ -93,9 +109,8 @@ class TiltEstimator:
         horizontal kinematic acceleration.
         """
         fx, fy, fz = accel
-        sr, cr = math.sin(self.roll_rad), math.cos(self.roll_rad)
-        sp, cp = math.sin(self.pitch_rad), math.cos(self.pitch_rad)
-        forward = fx * cp + (fy * sr + fz * cr) * sp
+        sr, cr = self._sr, self._cr
+        forward = fx * self._cp + (fy * sr + fz * cr) * self._sp
         right = fy * cr - fz * sr
         return forward, right
 

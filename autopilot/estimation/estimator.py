@@ -6,6 +6,10 @@ returns None when the sample was used normally, else one line for the log:
 why it was refused (bad values, bad timing, an innovation outside its gate),
 or what unusual thing was done with it (the filter jumped to it after too many
 rejections in a row, or an IMU gap reset the prediction's time reference).
+
+`nav_state()` and `health(now_usec)` are cached until the next sample (any
+`on_*` call, used or refused): the autopilot asks for them more than once per
+frame, and nothing else changes them.
 """
 
 from __future__ import annotations
@@ -89,20 +93,29 @@ class Estimator:
         self._gps_fwd_accel = 0.0  # along the bow, from GPS velocity changes, low-passed
         self.position_initialised = False
         self.heading_initialised = False
+        self._yaw_std_max_rad = math.radians(config.yaw_std_max_deg)
+        self._samples = 0  # on_* calls so far: the outputs' cache key
+        self._nav: NavState | None = None
+        self._nav_samples = -1
+        self._health: EstimatorHealth | None = None
+        self._health_samples = -1
 
     # --- inputs ------------------------------------------------------------------------------
 
     def on_imu(self, s: ImuSample) -> str | None:
-        reason = check_imu(s, self.config)
-        if reason is None and self._imu_usec is not None and s.time_usec <= self._imu_usec:
-            reason = f"IMU rejected: time {s.time_usec} not after {self._imu_usec}"
+        self._samples += 1
+        cfg = self.config
+        reason = check_imu(s, cfg)
+        previous = self._imu_usec
+        if reason is None and previous is not None and s.time_usec <= previous:
+            reason = f"IMU rejected: time {s.time_usec} not after {previous}"
         if reason is not None:
             return self._refuse("imu_bad", reason)
         self.counters["imu_ok"] += 1
-        previous, self._imu_usec = self._imu_usec, s.time_usec
+        self._imu_usec = s.time_usec
         dt = 0.0 if previous is None else (s.time_usec - previous) * 1e-6
         x = self._filter.x
-        if dt > self.config.imu_max_gap_s:
+        if dt > cfg.imu_max_gap_s:
             # Integrating across a long gap would extrapolate one sample over it: keep the
             # state, let the covariance grow for the time that passed, and start afresh.
             self._filter.inflate(dt)
@@ -113,20 +126,22 @@ class Estimator:
             )
         if self._gps_usec is None or s.time_usec - self._gps_usec > _GPS_ACCEL_HOLD_USEC:
             # No fresh GPS: fade the boat's last known acceleration rather than hold it.
-            self._gps_fwd_accel *= 1.0 - dt / (self.config.gps_accel_time_constant_s + dt)
+            self._gps_fwd_accel *= 1.0 - dt / (cfg.gps_accel_time_constant_s + dt)
         yaw = x[YAW]
         forward_speed = x[VN] * math.cos(yaw) + x[VE] * math.sin(yaw)
-        self._tilt.update(
+        tilt = self._tilt
+        tilt.update(
             s.accel_mps2, s.gyro_radps, dt, self._gps_fwd_accel, forward_speed * self._yaw_rate
         )
-        yaw_rate = self._tilt.yaw_rate(s.gyro_radps)
+        yaw_rate = tilt.yaw_rate(s.gyro_radps)
         if dt > 0.0:
-            accel_fwd, accel_right = self._tilt.level_accel(s.accel_mps2)
+            accel_fwd, accel_right = tilt.level_accel(s.accel_mps2)
             self._filter.predict(accel_fwd, accel_right, yaw_rate, dt)
         self._yaw_rate = yaw_rate - x[BG]
         return None
 
     def on_gps(self, s: GpsFix) -> str | None:
+        self._samples += 1
         reason = check_gps(s, self.config) or self._timing("GPS", s.time_usec, self._gps_usec)
         if reason is not None:
             return self._refuse("gps_bad", reason)
@@ -159,6 +174,7 @@ class Estimator:
         return joined or None
 
     def on_mag(self, s: MagSample) -> str | None:
+        self._samples += 1
         reason = check_mag(s, self.config) or self._timing("MAG", s.time_usec, self._mag_usec)
         heading, horizontal = 0.0, 0.0
         if reason is None:
@@ -207,23 +223,28 @@ class Estimator:
         return self._imu_usec or 0
 
     def nav_state(self) -> NavState:
+        if self._nav_samples == self._samples and self._nav is not None:
+            return self._nav
         x, p = self._filter.x, self._filter.P
         pos_std, yaw_std = self._position_std(), math.sqrt(p[YAW, YAW])
-        now = self.time_usec if self._imu_usec is not None else (self._gps_usec or 0)
-        return NavState(
-            time_usec=self.time_usec,
-            north_m=float(x[N]),
-            east_m=float(x[E]),
-            vel_north_mps=float(x[VN]),
-            vel_east_mps=float(x[VE]),
-            yaw_rad=float(x[YAW]),
-            yaw_rate_radps=float(self._yaw_rate),
-            gyro_bias_z_radps=float(x[BG]),
+        time_usec = self._imu_usec
+        now = time_usec if time_usec is not None else (self._gps_usec or 0)
+        nav = NavState(
+            time_usec=time_usec or 0,
+            north_m=x[N],
+            east_m=x[E],
+            vel_north_mps=x[VN],
+            vel_east_mps=x[VE],
+            yaw_rad=x[YAW],
+            yaw_rate_radps=self._yaw_rate,
+            gyro_bias_z_radps=x[BG],
             position_std_m=pos_std,
             yaw_std_rad=yaw_std,
             position_healthy=self._position_healthy(now, pos_std),
             heading_healthy=self._heading_healthy(now, yaw_std),
         )
+        self._nav, self._nav_samples = nav, self._samples
+        return nav
 
     def position_geodetic(self) -> tuple[float, float] | None:
         """(lat_deg, lon_deg) of the estimate, or None before there is an origin."""
@@ -238,6 +259,13 @@ class Estimator:
         return tuple(self._filter.x)
 
     def health(self, now_usec: int) -> EstimatorHealth:
+        cached = self._health
+        if (
+            cached is not None
+            and self._health_samples == self._samples
+            and cached.time_usec == now_usec
+        ):
+            return cached
         cfg = self.config
         p = self._filter.P
         pos_std, yaw_std = self._position_std(), math.sqrt(p[YAW, YAW])
@@ -265,7 +293,7 @@ class Estimator:
         if self._gps_pos_gate.consecutive_rejections > 0:
             flags |= EKF_GPS_GLITCHING
         imu_age, mag_age = _age_s(now_usec, self._imu_usec), _age_s(now_usec, self._mag_usec)
-        return EstimatorHealth(
+        health = EstimatorHealth(
             time_usec=now_usec,
             heading_initialised=self.heading_initialised,
             position_initialised=self.position_initialised,
@@ -287,6 +315,8 @@ class Estimator:
             flags=flags,
             last_reason=self.last_reason,
         )
+        self._health, self._health_samples = health, self._samples
+        return health
 
     # --- internals ---------------------------------------------------------------------------
 
@@ -372,7 +402,7 @@ class Estimator:
     def _heading_healthy(self, now_usec: int, yaw_std: float) -> bool:
         return (
             self.heading_initialised
-            and yaw_std <= math.radians(self.config.yaw_std_max_deg)
+            and yaw_std <= self._yaw_std_max_rad
             and _age_s(now_usec, self._mag_usec) <= self.config.mag_timeout_s
         )
 

@@ -28,6 +28,22 @@ def _finite(values: tuple[float, ...]) -> bool:
 
 
 def check_imu(s: ImuSample, cfg: EstimatorConfig) -> str | None:
+    # Fast path for the 100 Hz common case: NaN fails every comparison and inf fails the
+    # limit, so a sample passing these is finite and in range; any other falls through to
+    # the checks that name the reason.
+    ax, ay, az = s.accel_mps2
+    gx, gy, gz = s.gyro_radps
+    a_max, g_max = cfg.imu_max_accel_mps2, cfg.imu_max_gyro_radps
+    if (
+        s.time_usec >= 0
+        and -a_max <= ax <= a_max
+        and -a_max <= ay <= a_max
+        and -a_max <= az <= a_max
+        and -g_max <= gx <= g_max
+        and -g_max <= gy <= g_max
+        and -g_max <= gz <= g_max
+    ):
+        return None
     if s.time_usec < 0:
         return f"IMU rejected: negative time {s.time_usec}"
     if not _finite(s.accel_mps2):
@@ -60,6 +76,10 @@ def check_gps(s: GpsFix, cfg: EstimatorConfig) -> str | None:
 
 
 def check_mag(s: MagSample, cfg: EstimatorConfig) -> str | None:
+    mx, my, mz = s.field_gauss
+    limit = cfg.mag_max_field_gauss
+    if s.time_usec >= 0 and mx * mx + my * my + mz * mz <= limit * limit:
+        return None  # finite and in range (NaN and inf fail the comparison)
     if s.time_usec < 0:
         return f"MAG rejected: negative time {s.time_usec}"
     if not _finite(s.field_gauss):
