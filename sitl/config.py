@@ -146,7 +146,7 @@ class RpmSensorConfig:
 
 @dataclass(frozen=True)
 class SimConfig:
-    physics_step_s: float = bounded(0.005, lo=1e-5, hi=0.1, unit="s")
+    physics_step_s: float = bounded(0.010, lo=1e-5, hi=0.1, unit="s")
     frame_period_s: float = bounded(0.030, lo=1e-4, hi=1.0, unit="s")
 
 

@@ -7,6 +7,9 @@ gravity. Waves: three independent band-limited random signals (a resonant AR(2)
 filter on white noise, centred on the wave period) scaled by the wave height, for
 the surge force, sway force and yaw moment. The only randomness is the Generator
 passed in, drawn in a fixed order.
+
+`forcing_at` is the world's hot path (plain floats in and out); `forcing` wraps it
+for callers holding a BoatState.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import numpy as np
 
 from sitl.config import EnvironmentConfig, WaveModelConfig, WindModelConfig
 from sitl.hull import BoatState, Forcing
+from sitl.sensors import NormalStream
 
 
 class WaveFilter:
@@ -36,10 +40,11 @@ class WaveFilter:
         self.y2 = [0.0, 0.0, 0.0]
 
     def step(self, noise: list[float]) -> list[float]:
-        out = [
-            self.a1 * self.y1[k] - self.a2 * self.y2[k] + self.gain * noise[k] for k in range(3)
-        ]
-        self.y2 = self.y1
+        a1, a2, g = self.a1, self.a2, self.gain
+        y1, y2 = self.y1, self.y2
+        out = [a1 * y1[0] - a2 * y2[0] + g * noise[0], a1 * y1[1] - a2 * y2[1] + g * noise[1],
+               a1 * y1[2] - a2 * y2[2] + g * noise[2]]
+        self.y2 = y1
         self.y1 = out
         return out
 
@@ -56,7 +61,7 @@ class Environment:
         rng: np.random.Generator,
     ) -> None:
         self.env = env
-        self.rng = rng
+        self.normals = NormalStream(rng)
         towards = math.radians(env.current_towards_deg)
         self.current_dir = (math.cos(towards), math.sin(towards))
         wind_towards = math.radians(env.wind_towards_deg)
@@ -74,6 +79,8 @@ class Environment:
         )
         self.waves = WaveFilter(waves, dt_s) if h > 0.0 else None
         self.variation_omega = 2.0 * math.pi / env.current_variation_period_s
+        self.steady_current = env.current_variation_mps <= 0.0
+        self.current_steady_ned = self.current_ned(0.0)
 
     def current_ned(self, time_s: float) -> tuple[float, float]:
         speed = self.env.current_speed_mps
@@ -82,25 +89,27 @@ class Environment:
             speed = max(0.0, speed + swing)
         return speed * self.current_dir[0], speed * self.current_dir[1]
 
-    def wind_body(self, state: BoatState) -> tuple[float, float, float]:
-        """Wind surge force, sway force and yaw moment on the boat in `state`."""
-        c, s = math.cos(state.yaw_rad), math.sin(state.yaw_rad)
-        # Apparent wind: air velocity relative to the boat, in body axes.
-        an = self.wind_north - (c * state.u_mps - s * state.v_mps)
-        ae = self.wind_east - (s * state.u_mps + c * state.v_mps)
-        ax = c * an + s * ae
-        ay = -s * an + c * ae
-        fx = self.wind_kx * ax * abs(ax)
-        fy = self.wind_ky * ay * abs(ay)
-        return fx, fy, self.wind_cp_x * fy
-
     def forcing(self, time_s: float, state: BoatState) -> Forcing:
         """The forcing over the step that starts at `time_s` in `state`."""
-        cn, ce = self.current_ned(time_s)
-        fx, fy, n = self.wind_body(state)
-        if self.waves is not None:
-            wx, wy, wn = self.waves.step(self.rng.standard_normal(3).tolist())
-            fx += self.wave_scale[0] * wx
-            fy += self.wave_scale[1] * wy
-            n += self.wave_scale[2] * wn
-        return Forcing(cn, ce, fx, fy, n)
+        return Forcing(*self.forcing_at(time_s, state.yaw_rad, state.u_mps, state.v_mps))
+
+    def forcing_at(
+        self, time_s: float, yaw_rad: float, u_mps: float, v_mps: float
+    ) -> tuple[float, float, float, float, float]:
+        """(current north, current east, force x, force y, moment z) over the step at time_s."""
+        cn, ce = self.current_steady_ned if self.steady_current else self.current_ned(time_s)
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        # Apparent wind in body axes: the wind rotated into the body minus the boat's velocity.
+        ax = c * self.wind_north + s * self.wind_east - u_mps
+        ay = c * self.wind_east - s * self.wind_north - v_mps
+        fx = self.wind_kx * ax * abs(ax)
+        fy = self.wind_ky * ay * abs(ay)
+        n = self.wind_cp_x * fy
+        waves = self.waves
+        if waves is not None:
+            wx, wy, wn = waves.step(self.normals.take(3))
+            sx, sy, sn = self.wave_scale
+            fx += sx * wx
+            fy += sy * wy
+            n += sn * wn
+        return cn, ce, fx, fy, n

@@ -19,6 +19,7 @@ per simulated second.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from drivers.samples import ActuatorCommand
@@ -90,12 +91,20 @@ class Forcing:
 
 CALM = Forcing()
 
+# (d_north, d_east, yaw unwrapped, u, v, r, mean u', mean v', omega, current, nozzle,
+#  bucket, thrust) at the end of one step.
+StepResult = tuple[float, float, float, float, float, float, float, float, float, float,
+                   float, float, float]
+Integrator = Callable[[float, float, float, float, float, float, float, float, float, float,
+                       float, float, float, float, float, float, float], StepResult]
+
 
 class BoatModel:
-    """Constants of hull and jets, precomputed once; `step` is pure."""
+    """Constants of hull and jets, precomputed once; `step` and `integrate` are pure."""
 
     def __init__(self, config: BoatConfig) -> None:
         h = config.hull
+        self.step_usec = config.physics_step_usec  # the step the simulator runs this hull at
         self.jets = JetConstants.of(config)
         self.m = h.mass_kg
         self.x_udot = -h.added_mass_surge_kg
@@ -112,39 +121,178 @@ class BoatModel:
         self.lift, self.lift_x = h.stern_lift_ns2pm2, h.stern_lift_x_m
         jc = self.jets
         self.electrical_tau_s = jc.inductance / jc.resistance
-        # Everything `step` reads, in one tuple: one unpack is cheaper than ~30 lookups.
+        # Everything the integrators read, in one tuple: one unpack is cheaper than ~30
+        # attribute lookups. The motor's quasi-steady shaft equation is folded into four
+        # coefficients: omega' = drive * duty - lin * omega - coul * tanh - load * omega |omega|.
+        inv_r, inv_j = 1.0 / jc.resistance, jc.inv_inertia
         self._constants = (
             jc.count * jc.rho, jc.reverse_efficiency, jc.flow_per_rad, jc.inv_area, jc.x_m,
-            jc.battery_v, jc.resistance, jc.back_emf, jc.torque_k, jc.inductance,
-            1.0 / jc.resistance, jc.inv_inertia, jc.load_k, jc.coulomb, jc.viscous,
-            1.0 / FRICTION_SMOOTHING_RADPS, self.mu, self.mv, self.inv_mu, self.inv_mv,
-            self.inv_mr, self.du, self.duu, self.dv, self.dvv, self.dr, self.drr, self.munk,
-            self.lift, self.lift_x, jc.max_angle_rad, jc.nozzle_slew_radps, jc.bucket_slew_per_s,
+            jc.battery_v, jc.back_emf, inv_r,
+            jc.torque_k * inv_r * jc.battery_v * inv_j,
+            (jc.torque_k * jc.back_emf * inv_r + jc.viscous) * inv_j,
+            jc.coulomb * inv_j, jc.load_k * inv_j, 1.0 / FRICTION_SMOOTHING_RADPS,
+            self.mu, self.mv, self.inv_mu, self.inv_mv, self.inv_mr, self.du, self.duu,
+            self.dv, self.dvv, self.dr, self.drr, self.munk, self.lift, self.lift_x,
+            jc.max_angle_rad, jc.nozzle_slew_radps, jc.bucket_slew_per_s,
         )
+        self._dynamic_constants = (
+            jc.count * jc.rho, jc.reverse_efficiency, jc.flow_per_rad, jc.inv_area, jc.x_m,
+            jc.battery_v, jc.resistance, jc.back_emf, jc.torque_k, jc.inductance, inv_j,
+            jc.load_k, jc.coulomb, jc.viscous, 1.0 / FRICTION_SMOOTHING_RADPS, self.mu, self.mv,
+            self.inv_mu, self.inv_mv, self.inv_mr, self.du, self.duu, self.dv, self.dvv,
+            self.dr, self.drr, self.munk, self.lift, self.lift_x, jc.max_angle_rad,
+            jc.nozzle_slew_radps, jc.bucket_slew_per_s,
+        )
+
+    def resolves_current(self, dt_s: float) -> bool:
+        """Whether a step of dt_s is short enough to integrate L di/dt explicitly."""
+        return dt_s <= 0.5 * self.electrical_tau_s
+
+    def integrator_for(self, dt_s: float) -> Integrator:
+        """`integrate` (current quasi-steady) or `integrate_dynamic` (current a state)."""
+        return self.integrate_dynamic if self.resolves_current(dt_s) else self.integrate
 
     def step(
         self, s: BoatState, command: ActuatorCommand, dt_usec: int, forcing: Forcing = CALM
     ) -> BoatState:
         """Advance `s` by dt_usec under `command` (already clamped) and `forcing`."""
-        (rho_n, rev_eff, cq, inv_a, x_jet, batt_v, r_ohm, ke, kt, ind, inv_r, inv_j, kl, coul,
-         visc, inv_smooth, mu, mv, inv_mu, inv_mv, inv_mr, du, duu, dv, dvv, dr_l, drr, munk,
-         lift_k, lift_x, max_angle, nozzle_slew, bucket_slew) = self._constants
         dt = dt_usec * 1e-6
-        nozzle = slew(s.nozzle_rad, command.nozzle * max_angle, nozzle_slew * dt)
-        bucket = slew(s.bucket, command.bucket, bucket_slew * dt)
-        volts = command.throttle * batt_v
-        # Servo positions and forcing are held over the step (they change far slower).
-        cn, ce = forcing.current_north_mps, forcing.current_east_mps
-        fx_e, fy_e, n_e = forcing.force_x_n, forcing.force_y_n, forcing.moment_z_nm
-        quasi_steady = dt > 0.5 * self.electrical_tau_s
-        # Thrust per unit of Q*(V7 - V1), resolved on the body axes, for all jets.
-        jet_k = rho_n * ((1.0 - bucket) - bucket * rev_eff)
-        jx, jy = jet_k * math.cos(nozzle), -jet_k * math.sin(nozzle)
+        (dn, de, psi, u, v, r, u_dot, v_dot, w, i, nozzle, bucket, thrust) = self.integrator_for(
+            dt)(s.yaw_rad, s.u_mps, s.v_mps, s.r_radps, s.motor_radps, s.motor_current_a,
+                s.nozzle_rad, s.bucket, command.throttle, command.nozzle, command.bucket,
+                forcing.current_north_mps, forcing.current_east_mps, forcing.force_x_n,
+                forcing.force_y_n, forcing.moment_z_nm, dt)
+        return BoatState(s.time_usec + dt_usec, s.north_m + dn, s.east_m + de, wrap_pi(psi),
+                         u, v, r, u_dot, v_dot, w, i, nozzle, bucket, thrust)
+
+    def integrate(
+        self, psi: float, u: float, v: float, r: float, w: float, current_a: float,
+        nozzle0: float, bucket0: float, throttle: float, nozzle_cmd: float, bucket_cmd: float,
+        cn: float, ce: float, fx_e: float, fy_e: float, n_e: float, dt: float,
+    ) -> StepResult:
+        """One RK4 step in plain floats, the motor current quasi-steady (dt >> L/R).
+
+        `current_a` is not read: the current follows the shaft speed.
+
+        Returns (d_north, d_east, yaw unwrapped, u, v, r, mean u', mean v', omega,
+        current, nozzle, bucket, thrust) at the end of the step. The servos move at their
+        slew rate inside the step: each RK4 stage sees the nozzle and bucket where they
+        are at that stage's time (start, middle, end), so a larger step does not make the
+        helm act early. Current and external forces are held over the step.
+        """
+        (rho_n, rev_eff, cq, inv_a, x_jet, batt_v, ke, inv_r, m_drive, m_lin, m_coul, m_load,
+         inv_smooth, mu, mv, inv_mu, inv_mv, inv_mr, du, duu, dv, dvv, dr_l, drr, munk,
+         lift_k, lift_x, max_angle, nozzle_slew, bucket_slew) = self._constants
+        h = 0.5 * dt
+        nozzle_to, bucket_to = nozzle_cmd * max_angle, bucket_cmd
+        cos, sin, tanh = math.cos, math.sin, math.tanh
+        if nozzle_to == nozzle0 and bucket_to == bucket0:
+            nozzle = nozzle0
+            bucket = bucket0
+            k = rho_n * ((1.0 - bucket) - bucket * rev_eff)
+            jx1 = jx2 = jx4 = k * cos(nozzle)
+            jy1 = jy2 = jy4 = -k * sin(nozzle)
+        else:
+            k = rho_n * ((1.0 - bucket0) - bucket0 * rev_eff)
+            jx1, jy1 = k * cos(nozzle0), -k * sin(nozzle0)
+            n_mid = slew(nozzle0, nozzle_to, nozzle_slew * h)
+            b_mid = slew(bucket0, bucket_to, bucket_slew * h)
+            k = rho_n * ((1.0 - b_mid) - b_mid * rev_eff)
+            jx2, jy2 = k * cos(n_mid), -k * sin(n_mid)
+            nozzle = slew(nozzle0, nozzle_to, nozzle_slew * dt)
+            bucket = slew(bucket0, bucket_to, bucket_slew * dt)
+            k = rho_n * ((1.0 - bucket) - bucket * rev_eff)
+            jx4, jy4 = k * cos(nozzle), -k * sin(nozzle)
+        drive = m_drive * throttle
+        lift_n = -lift_k
+        fx_m, fy_m, n_m = fx_e * inv_mu, fy_e * inv_mv, n_e * inv_mr
+
+        def deriv(psi: float, u: float, v: float, r: float, w: float, jx: float,
+                  jy: float) -> tuple[float, float, float, float, float, float]:
+            c, sn = cos(psi), sin(psi)
+            uc = c * cn + sn * ce
+            vc = c * ce - sn * cn
+            ur, vr = u - uc, v - vc
+            q = cq * w
+            if ur > 0.0:
+                thrust = q * (q * inv_a - ur)
+                aur = ur
+            else:
+                thrust = q * q * inv_a
+                aur = -ur
+            avr = vr if vr > 0.0 else -vr
+            ar = r if r > 0.0 else -r
+            fy = thrust * jy
+            lift = lift_n * aur * (vr + lift_x * r)
+            return (
+                c * u - sn * v,
+                sn * u + c * v,
+                (thrust * jx + mv * vr * r - (du + duu * aur) * ur) * inv_mu + fx_m + r * vc,
+                (fy - mu * ur * r - (dv + dvv * avr) * vr + lift) * inv_mv + fy_m - r * uc,
+                (x_jet * fy - munk * ur * vr - (dr_l + drr * ar) * r + lift_x * lift) * inv_mr
+                + n_m,
+                drive - m_lin * w - m_coul * tanh(w * inv_smooth) - m_load * w * abs(w),
+            )
+
+        n1, e1, u1, v1, r1, w1 = deriv(psi, u, v, r, w, jx1, jy1)
+        ra = r + h * r1  # yaw rate at stage 2
+        n2, e2, u2, v2, r2, w2 = deriv(psi + h * r, u + h * u1, v + h * v1, ra, w + h * w1,
+                                       jx2, jy2)
+        rb = r + h * r2  # yaw rate at stage 3
+        n3, e3, u3, v3, r3, w3 = deriv(psi + h * ra, u + h * u2, v + h * v2, rb, w + h * w2,
+                                       jx2, jy2)
+        rc = r + dt * r3  # yaw rate at stage 4
+        n4, e4, u4, v4, r4, w4 = deriv(psi + dt * rb, u + dt * u3, v + dt * v3, rc,
+                                       w + dt * w3, jx4, jy4)
+        sixth = dt / 6.0
+        du_step = sixth * (u1 + 2.0 * (u2 + u3) + u4)
+        dv_step = sixth * (v1 + 2.0 * (v2 + v3) + v4)
+        # psi' = r, so the heading increment is the RK4 average of the stage yaw rates.
+        psi_new = psi + sixth * (r + 2.0 * (ra + rb) + rc)
+        u_new = u + du_step
+        w_new = w + sixth * (w1 + 2.0 * (w2 + w3) + w4)
+        ur_new = u_new - (cos(psi_new) * cn + sin(psi_new) * ce) if cn or ce else u_new
+        q_new = cq * w_new
+        inv_dt = 1.0 / dt
+        return (
+            sixth * (n1 + 2.0 * (n2 + n3) + n4),
+            sixth * (e1 + 2.0 * (e2 + e3) + e4),
+            psi_new,
+            u_new,
+            v + dv_step,
+            r + sixth * (r1 + 2.0 * (r2 + r3) + r4),
+            du_step * inv_dt,
+            dv_step * inv_dt,
+            w_new,
+            (throttle * batt_v - ke * w_new) * inv_r,
+            nozzle,
+            bucket,
+            rho_n * q_new * (q_new * inv_a - (ur_new if ur_new > 0.0 else 0.0)),
+        )
+
+    def integrate_dynamic(
+        self, psi: float, u: float, v: float, r: float, w: float, i: float, nozzle0: float,
+        bucket0: float, throttle: float, nozzle_cmd: float, bucket_cmd: float, cn: float,
+        ce: float, fx_e: float, fy_e: float, n_e: float, dt: float,
+    ) -> StepResult:
+        """As `integrate`, with the armature current a state, for steps that resolve L/R."""
+        (rho_n, rev_eff, cq, inv_a, x_jet, batt_v, r_ohm, ke, kt, ind, inv_j, kl, coul,
+         visc, inv_smooth, mu, mv, inv_mu, inv_mv, inv_mr, du, duu, dv, dvv, dr_l, drr, munk,
+         lift_k, lift_x, max_angle, nozzle_slew, bucket_slew) = self._dynamic_constants
+        h = 0.5 * dt
+        target_n, target_b = nozzle_cmd * max_angle, bucket_cmd
+        volts = throttle * batt_v
         cos, sin, tanh = math.cos, math.sin, math.tanh
 
-        def deriv(psi: float, u: float, v: float, r: float, w: float, i: float) -> tuple[
-            float, float, float, float, float, float, float
-        ]:
+        def axes(tau: float) -> tuple[float, float]:
+            nozzle = slew(nozzle0, target_n, nozzle_slew * tau)
+            bucket = slew(bucket0, target_b, bucket_slew * tau)
+            k = rho_n * ((1.0 - bucket) - bucket * rev_eff)
+            return k * cos(nozzle), -k * sin(nozzle)
+
+        def deriv(psi: float, u: float, v: float, r: float, w: float, i: float,
+                  jx: float, jy: float) -> tuple[float, float, float, float, float, float,
+                                                 float]:
             c, sn = cos(psi), sin(psi)
             uc = c * cn + sn * ce
             vc = c * ce - sn * cn
@@ -152,11 +300,7 @@ class BoatModel:
             q = cq * w
             thrust = q * (q * inv_a - (ur if ur > 0.0 else 0.0))
             fx, fy = thrust * jx, thrust * jy
-            if quasi_steady:
-                i = (volts - ke * w) * inv_r
-                di = 0.0
-            else:
-                di = (volts - r_ohm * i - ke * w) / ind
+            di = (volts - r_ohm * i - ke * w) / ind
             dw = (kt * i - coul * tanh(w * inv_smooth) - visc * w - kl * w * abs(w)) * inv_j
             aur, avr, ar = abs(ur), abs(vr), abs(r)
             lift = -lift_k * aur * (vr + lift_x * r)
@@ -166,49 +310,43 @@ class BoatModel:
             return (c * u - sn * v, sn * u + c * v, dur + r * vc, dvr - r * uc, drr_ * inv_mr,
                     dw, di)
 
-        psi, u, v, r = s.yaw_rad, s.u_mps, s.v_mps, s.r_radps
-        w, i = s.motor_radps, s.motor_current_a
-        h = 0.5 * dt
-        n1, e1, u1, v1, r1, w1, i1 = deriv(psi, u, v, r, w, i)
-        ra = r + h * r1  # yaw rate at stage 2
+        jx1, jy1 = axes(0.0)
+        jx2, jy2 = axes(h)
+        jx4, jy4 = axes(dt)
+        n1, e1, u1, v1, r1, w1, i1 = deriv(psi, u, v, r, w, i, jx1, jy1)
+        ra = r + h * r1
         n2, e2, u2, v2, r2, w2, i2 = deriv(psi + h * r, u + h * u1, v + h * v1, ra,
-                                           w + h * w1, i + h * i1)
-        rb = r + h * r2  # yaw rate at stage 3
+                                           w + h * w1, i + h * i1, jx2, jy2)
+        rb = r + h * r2
         n3, e3, u3, v3, r3, w3, i3 = deriv(psi + h * ra, u + h * u2, v + h * v2, rb,
-                                           w + h * w2, i + h * i2)
-        rc = r + dt * r3  # yaw rate at stage 4
+                                           w + h * w2, i + h * i2, jx2, jy2)
+        rc = r + dt * r3
         n4, e4, u4, v4, r4, w4, i4 = deriv(psi + dt * rb, u + dt * u3, v + dt * v3, rc,
-                                           w + dt * w3, i + dt * i3)
+                                           w + dt * w3, i + dt * i3, jx4, jy4)
         sixth = dt / 6.0
         du_step = sixth * (u1 + 2.0 * (u2 + u3) + u4)
         dv_step = sixth * (v1 + 2.0 * (v2 + v3) + v4)
-        # psi' = r, so the heading increment is the RK4 average of the stage yaw rates.
         psi_new = psi + sixth * (r + 2.0 * (ra + rb) + rc)
-        u_new, v_new = u + du_step, v + dv_step
+        u_new = u + du_step
         w_new = w + sixth * (w1 + 2.0 * (w2 + w3) + w4)
-        if quasi_steady:
-            i_new = (volts - ke * w_new) * inv_r
-        else:
-            i_new = i + sixth * (i1 + 2.0 * (i2 + i3) + i4)
+        i_new = i + sixth * (i1 + 2.0 * (i2 + i3) + i4)
         ur_new = u_new - (cos(psi_new) * cn + sin(psi_new) * ce)
         q_new = cq * w_new
-        thrust_total = rho_n * q_new * (q_new * inv_a - max(ur_new, 0.0))
         inv_dt = 1.0 / dt
-        return BoatState(
-            s.time_usec + dt_usec,
-            s.north_m + sixth * (n1 + 2.0 * (n2 + n3) + n4),
-            s.east_m + sixth * (e1 + 2.0 * (e2 + e3) + e4),
-            wrap_pi(psi_new),
+        return (
+            sixth * (n1 + 2.0 * (n2 + n3) + n4),
+            sixth * (e1 + 2.0 * (e2 + e3) + e4),
+            psi_new,
             u_new,
-            v_new,
+            v + dv_step,
             r + sixth * (r1 + 2.0 * (r2 + r3) + r4),
             du_step * inv_dt,
             dv_step * inv_dt,
             w_new,
             i_new,
-            nozzle,
-            bucket,
-            thrust_total,
+            slew(nozzle0, target_n, nozzle_slew * dt),
+            slew(bucket0, target_b, bucket_slew * dt),
+            rho_n * q_new * (q_new * inv_a - max(ur_new, 0.0)),
         )
 
 

@@ -4,6 +4,11 @@ All samples are taken at IMU sample instants (the other rates divide the IMU rat
 because the link packs IMU and magnetometer into the same HIL_SENSOR message.
 The hull is 3-DOF, so roll and pitch are zero: the accelerometer reads the body
 acceleration (u' - r v, v' + r u) plus -g on z, the gyro reads (0, 0, r).
+
+The sensors take plain floats of the truth, not a BoatState, so the world's loop
+need not build one per sample. Normal deviates come from a `NormalStream`, which
+draws them from its Generator in blocks: a Generator call costs about a microsecond
+whatever its size, and the simulator needs some fifty deviates per frame.
 """
 
 from __future__ import annotations
@@ -16,38 +21,65 @@ import numpy as np
 from drivers.geo import LocalFrame
 from drivers.samples import GpsFix, ImuSample, MagSample, RpmSample
 from sitl.config import GpsConfig, ImuConfig, MagConfig, RpmSensorConfig
-from sitl.hull import BoatState
 
 GRAVITY_MPS2 = 9.80665
 NAN = float("nan")
+NORMAL_BLOCK = 1024
+
+
+class NormalStream:
+    """Standard normal deviates of one Generator, drawn a block at a time, in order.
+
+    The values handed out are the Generator's own sequence, so a seed fixes them bit
+    for bit whatever the sizes asked for.
+    """
+
+    def __init__(self, rng: np.random.Generator, block: int = NORMAL_BLOCK) -> None:
+        self.rng = rng
+        self.block = block
+        self.buffer: list[float] = []
+        self.pos = 0
+
+    def take(self, k: int) -> list[float]:
+        pos, end = self.pos, self.pos + k
+        if end > len(self.buffer):
+            self.buffer = self.buffer[pos:] + self.rng.standard_normal(
+                max(self.block, k)).tolist()
+            pos, end = 0, k
+        self.pos = end
+        return self.buffer[pos:end]
 
 
 class Imu:
     def __init__(self, config: ImuConfig, period_s: float, rng: np.random.Generator) -> None:
         self.c = config
-        self.rng = rng
+        self.normals = NormalStream(rng)
         self.accel_bias = list(config.accel_bias_mps2)
         self.gyro_bias = list(config.gyro_bias_radps)
         self.accel_walk = config.accel_bias_walk_mps2_rts * math.sqrt(period_s)
         self.gyro_walk = config.gyro_bias_walk_radps_rts * math.sqrt(period_s)
+        self.accel_noise = config.accel_noise_mps2
+        self.gyro_noise = config.gyro_noise_radps
 
-    def sample(self, state: BoatState, valid: bool = True) -> ImuSample:
+    def sample(
+        self, time_usec: int, u: float, v: float, r: float, u_dot: float, v_dot: float,
+        valid: bool = True,
+    ) -> ImuSample:
         """One sample; an invalid one (an IMU outage) carries NaN, as a failed chip reads."""
-        n = self.rng.standard_normal(12).tolist()
-        ab, gb, c = self.accel_bias, self.gyro_bias, self.c
-        for k in range(3):
-            ab[k] += self.accel_walk * n[6 + k]
-            gb[k] += self.gyro_walk * n[9 + k]
+        n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = self.normals.take(12)
+        ab, gb, aw, gw = self.accel_bias, self.gyro_bias, self.accel_walk, self.gyro_walk
+        ab0, ab1, ab2 = ab[0] + aw * n6, ab[1] + aw * n7, ab[2] + aw * n8
+        gb0, gb1, gb2 = gb[0] + gw * n9, gb[1] + gw * n10, gb[2] + gw * n11
+        ab[0], ab[1], ab[2] = ab0, ab1, ab2
+        gb[0], gb[1], gb[2] = gb0, gb1, gb2
         if not valid:
-            return ImuSample(state.time_usec, (NAN, NAN, NAN), (NAN, NAN, NAN))
-        r = state.r_radps
-        ax = state.u_dot_mps2 - r * state.v_mps
-        ay = state.v_dot_mps2 + r * state.u_mps
-        sa, sg = c.accel_noise_mps2, c.gyro_noise_radps
+            return ImuSample(time_usec, (NAN, NAN, NAN), (NAN, NAN, NAN))
+        sa, sg = self.accel_noise, self.gyro_noise
         return ImuSample(
-            state.time_usec,
-            (ax + ab[0] + sa * n[0], ay + ab[1] + sa * n[1], -GRAVITY_MPS2 + ab[2] + sa * n[2]),
-            (gb[0] + sg * n[3], gb[1] + sg * n[4], r + gb[2] + sg * n[5]),
+            time_usec,
+            (u_dot - r * v + ab0 + sa * n0, v_dot + r * u + ab1 + sa * n1,
+             -GRAVITY_MPS2 + ab2 + sa * n2),
+            (gb0 + sg * n3, gb1 + sg * n4, r + gb2 + sg * n5),
         )
 
 
@@ -60,20 +92,20 @@ def earth_field_ned(config: MagConfig) -> tuple[float, float, float]:
 class Magnetometer:
     def __init__(self, config: MagConfig, rng: np.random.Generator) -> None:
         self.c = config
-        self.rng = rng
+        self.normals = NormalStream(rng)
         self.field = earth_field_ned(config)
 
-    def sample(self, state: BoatState) -> MagSample:
-        n = self.rng.standard_normal(3).tolist()
+    def sample(self, time_usec: int, cos_yaw: float, sin_yaw: float) -> MagSample:
+        n0, n1, n2 = self.normals.take(3)
         bn, be, bd = self.field
-        c, s = math.cos(state.yaw_rad), math.sin(state.yaw_rad)
+        c, s = cos_yaw, sin_yaw
         hi, sd = self.c.hard_iron_gauss, self.c.noise_gauss
         return MagSample(
-            state.time_usec,
+            time_usec,
             (
-                c * bn + s * be + hi[0] + sd * n[0],
-                -s * bn + c * be + hi[1] + sd * n[1],
-                bd + hi[2] + sd * n[2],
+                c * bn + s * be + hi[0] + sd * n0,
+                -s * bn + c * be + hi[1] + sd * n1,
+                bd + hi[2] + sd * n2,
             ),
         )
 
@@ -91,22 +123,23 @@ class Gps:
     ) -> None:
         self.c = config
         self.frame = frame
-        self.rng = rng
+        self.normals = NormalStream(rng)
         self.lag = round(config.latency_s / imu_period_s)
         # (north, east, vel_north, vel_east) at each IMU instant, newest last.
         self.history: deque[tuple[float, float, float, float]] = deque(maxlen=self.lag + 1)
         self.decay = math.exp(-sample_period_s / config.bias_tau_s)
         self.bias_drive = config.bias_sigma_m * math.sqrt(1.0 - self.decay * self.decay)
-        first = rng.standard_normal(2).tolist()
+        first = self.normals.take(2)
         self.bias = [config.bias_sigma_m * first[0], config.bias_sigma_m * first[1]]
 
-    def record(self, state: BoatState) -> None:
+    def record(self, north_m: float, east_m: float, vel_north_mps: float,
+               vel_east_mps: float) -> None:
         """Remember the truth at every IMU instant, for the latency."""
-        self.history.append((state.north_m, state.east_m, state.vel_north_mps, state.vel_east_mps))
+        self.history.append((north_m, east_m, vel_north_mps, vel_east_mps))
 
     def sample(self, time_usec: int, valid: bool = True) -> GpsFix | None:
         """The fix due at `time_usec`, or None during an outage (the bias keeps wandering)."""
-        n = self.rng.standard_normal(8).tolist()
+        n = self.normals.take(8)
         b, c = self.bias, self.c
         b[0] = self.decay * b[0] + self.bias_drive * n[0]
         b[1] = self.decay * b[1] + self.bias_drive * n[1]
@@ -134,8 +167,8 @@ class Gps:
 class RpmSensor:
     def __init__(self, config: RpmSensorConfig, rng: np.random.Generator) -> None:
         self.c = config
-        self.rng = rng
+        self.normals = NormalStream(rng)
 
-    def sample(self, state: BoatState) -> RpmSample:
-        rpm = state.rpm + self.c.noise_rpm * float(self.rng.standard_normal())
-        return RpmSample(state.time_usec, max(0.0, rpm))
+    def sample(self, time_usec: int, rpm: float) -> RpmSample:
+        measured = rpm + self.c.noise_rpm * self.normals.take(1)[0]
+        return RpmSample(time_usec, measured if measured > 0.0 else 0.0)

@@ -50,10 +50,12 @@ def simulate(
     seconds: float,
     state: BoatState | None = None,
     hold_still: bool = False,
-    step_usec: int = 5000,
+    step_usec: int | None = None,
 ) -> list[BoatState]:
-    """States after each step; `hold_still` clamps the hull as the paper's load cell does."""
+    """States after each step (default: the configured physics step); `hold_still` clamps
+    the hull as the paper's load cell does."""
     s = state if state is not None else initial_state()
+    step_usec = model.step_usec if step_usec is None else step_usec
     out = []
     for _ in range(round(seconds * 1e6 / step_usec)):
         cmd = command(s) if callable(command) else command

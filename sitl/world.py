@@ -6,6 +6,10 @@ samples taken in the frame (at IMU instants) with the truth at its end. One
 SeedSequence spawns a child Generator per random source in a fixed order, so the
 same seed gives the same run bit for bit.
 
+The loop keeps the truth in local floats and hands the sensors floats: a BoatState
+is built only for `on_step` (the truth CSV) and when `state` is read, because
+building a 14-field frozen dataclass costs as much as a physics step's arithmetic.
+
 Faults: during a "gps_outage" no fixes are produced; during a "mag_outage" no
 magnetometer samples; during an "imu_outage" the IMU samples are still produced
 (the link's lockstep is timed by them) but read NaN, as a failed chip does.
@@ -24,8 +28,9 @@ from drivers.geo import LocalFrame
 from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample, RpmSample, TruthState
 from sitl.config import BoatConfig, EnvironmentConfig
 from sitl.environment import Environment
-from sitl.hull import BoatModel, BoatState, initial_state
+from sitl.hull import BoatModel, BoatState, initial_state, wrap_pi
 from sitl.sensors import Gps, Imu, Magnetometer, RpmSensor
+from sitl.waterjet import RPM_PER_RADPS
 
 FAULT_KINDS = ("gps_outage", "mag_outage", "imu_outage", "gcs_link_loss")
 
@@ -103,19 +108,31 @@ class World:
         self.mag = Magnetometer(config.mag, mag_rng)
         self.gps = Gps(config.gps, self.local, imu_s * self.gps_every, imu_s, gps_rng)
         self.rpm_sensor = RpmSensor(config.rpm_sensor, rpm_rng)
-        self._state = initial_state(0, math.radians(home.heading_deg))
-        self.gps.record(self._state)
+        self.steps_per_imu = self.imu_period_usec // self.step_usec
+        self.integrate = self.model.integrator_for(dt_s)
+        self.outages = {kind: tuple((round(f.start_s * 1e6),
+                                     round(f.start_s * 1e6) + round(f.duration_s * 1e6))
+                                    for f in self.faults if f.kind == kind)
+                        for kind in FAULT_KINDS}
+        start = initial_state(0, math.radians(home.heading_deg))
+        self._state: BoatState | None = start
+        self._truth = _fields(start)
+        c, s = math.cos(start.yaw_rad), math.sin(start.yaw_rad)
+        self.gps.record(start.north_m, start.east_m, c * start.u_mps - s * start.v_mps,
+                        s * start.u_mps + c * start.v_mps)
 
     @property
     def time_usec(self) -> int:
-        return self._state.time_usec
+        return self._truth[0]
 
     @property
     def state(self) -> BoatState:
+        if self._state is None:
+            self._state = BoatState(*self._truth)
         return self._state
 
     def fault_active(self, kind: str, time_usec: int | None = None) -> bool:
-        t = self._state.time_usec if time_usec is None else time_usec
+        t = self._truth[0] if time_usec is None else time_usec
         return any(f.kind == kind and f.active(t) for f in self.faults)
 
     def advance(
@@ -131,34 +148,54 @@ class World:
                 f"{self.imu_period_usec} us, got {duration_usec}"
             )
         command = _clamped(command)
+        throttle, nozzle_cmd, bucket_cmd = command.throttle, command.nozzle, command.bucket
         imu: list[ImuSample] = []
         mag: list[MagSample] = []
         gps: list[GpsFix] = []
         rpm: list[RpmSample] = []
-        step, model, env = self.step_usec, self.model, self.environment
-        state = self._state
-        end = state.time_usec + duration_usec
-        while state.time_usec < end:
-            forcing = env.forcing(state.time_usec * 1e-6, state)
-            state = model.step(state, command, step, forcing)
-            if on_step is not None:
-                on_step(state)
-            t = state.time_usec
-            if t % self.imu_period_usec:
-                continue
-            tick = t // self.imu_period_usec
-            self.gps.record(state)
-            imu.append(self.imu.sample(state, not self.fault_active("imu_outage", t)))
-            if tick % self.mag_every == 0 and not self.fault_active("mag_outage", t):
-                mag.append(self.mag.sample(state))
-            if tick % self.gps_every == 0:
-                fix = self.gps.sample(t, not self.fault_active("gps_outage", t))
+        step, period, steps_per_imu = self.step_usec, self.imu_period_usec, self.steps_per_imu
+        dt = step * 1e-6
+        integrate, forcing_at = self.integrate, self.environment.forcing_at
+        imu_sensor, gps_sensor = self.imu, self.gps
+        imu_out, mag_out, gps_out = (self.outages["imu_outage"], self.outages["mag_outage"],
+                                     self.outages["gps_outage"])
+        mag_every, gps_every, rpm_every = self.mag_every, self.gps_every, self.rpm_every
+        cos, sin, pi = math.cos, math.sin, math.pi
+        t, north, east, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust = self._truth
+        c = s = 0.0
+        for _ in range(duration_usec // period):
+            for _ in range(steps_per_imu):
+                cn, ce, fx, fy, mz = forcing_at(t * 1e-6, psi, u, v)
+                (dn, de, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust) = integrate(
+                    psi, u, v, r, w, i, nozzle, bucket, throttle, nozzle_cmd, bucket_cmd,
+                    cn, ce, fx, fy, mz, dt)
+                north += dn
+                east += de
+                if psi > pi or psi <= -pi:
+                    psi = wrap_pi(psi)
+                t += step
+                if on_step is not None:
+                    on_step(BoatState(t, north, east, psi, u, v, r, ud, vd, w, i, nozzle,
+                                      bucket, thrust))
+            tick = t // period
+            c, s = cos(psi), sin(psi)
+            gps_sensor.record(north, east, c * u - s * v, s * u + c * v)
+            imu.append(imu_sensor.sample(t, u, v, r, ud, vd,
+                                         not imu_out or not _within(imu_out, t)))
+            if tick % mag_every == 0 and (not mag_out or not _within(mag_out, t)):
+                mag.append(self.mag.sample(t, c, s))
+            if tick % gps_every == 0:
+                fix = gps_sensor.sample(t, not gps_out or not _within(gps_out, t))
                 if fix is not None:
                     gps.append(fix)
-            if tick % self.rpm_every == 0:
-                rpm.append(self.rpm_sensor.sample(state))
-        self._state = state
-        return Frame(end, tuple(imu), tuple(mag), tuple(gps), tuple(rpm), self.truth(state))
+            if tick % rpm_every == 0:
+                rpm.append(self.rpm_sensor.sample(t, w * RPM_PER_RADPS))
+        self._truth = (t, north, east, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust)
+        self._state = None
+        lat, lon, alt = self.local.to_geodetic(north, east)
+        truth = TruthState(t, lat, lon, alt, 0.0, 0.0, psi, 0.0, 0.0, r, c * u - s * v,
+                           s * u + c * v, 0.0)
+        return Frame(t, tuple(imu), tuple(mag), tuple(gps), tuple(rpm), truth)
 
     def truth(self, state: BoatState) -> TruthState:
         lat, lon, alt = self.local.to_geodetic(state.north_m, state.east_m)
@@ -177,6 +214,17 @@ class World:
             vel_east_mps=state.vel_east_mps,
             vel_down_mps=0.0,
         )
+
+
+def _within(windows: tuple[tuple[int, int], ...], time_usec: int) -> bool:
+    return any(start <= time_usec < end for start, end in windows)
+
+
+def _fields(s: BoatState) -> tuple[int, float, float, float, float, float, float, float, float,
+                                   float, float, float, float, float]:
+    return (s.time_usec, s.north_m, s.east_m, s.yaw_rad, s.u_mps, s.v_mps, s.r_radps,
+            s.u_dot_mps2, s.v_dot_mps2, s.motor_radps, s.motor_current_a, s.nozzle_rad,
+            s.bucket, s.thrust_n)
 
 
 def _clamped(command: ActuatorCommand) -> ActuatorCommand:

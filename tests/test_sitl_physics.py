@@ -17,7 +17,7 @@ import pytest
 from drivers.samples import ActuatorCommand
 from sitl.config import BoatConfig, EnvironmentConfig, load_boat_config
 from sitl.environment import Environment, WaveFilter
-from sitl.hull import BoatModel, BoatState, initial_state, wrap_pi
+from sitl.hull import BoatModel, BoatState, Integrator, StepResult, initial_state, wrap_pi
 from sitl.validate import (
     check_bucket,
     check_no_thrust,
@@ -231,3 +231,85 @@ def test_validate_cli_rejects_a_bad_config_in_one_line(tmp_path: Path) -> None:
                             capture_output=True, text=True, timeout=60, check=False)
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1 and "hull.mass_kg" in result.stderr
+
+
+def manoeuvre(time_s: float) -> ActuatorCommand:
+    """Full ahead, hard over both ways, bucket down and up again, then slow ahead."""
+    nozzle = 0.0
+    for start, angle in ((2.0, 1.0), (5.0, -1.0), (8.0, 0.3), (14.0, -0.5)):
+        if time_s >= start:
+            nozzle = angle
+    return ActuatorCommand(0, 1.0 if time_s < 16.0 else 0.4, nozzle,
+                           1.0 if 11.0 <= time_s < 14.0 else 0.0)
+
+
+def fly_manoeuvre(model: BoatModel, config: BoatConfig, step_usec: int,
+                  **environment: float) -> dict[int, BoatState]:
+    """20 s of `manoeuvre`, commands held per 30 ms frame; the state at each frame's end."""
+    env = Environment(EnvironmentConfig(**environment), config.wind_model, config.wave_model,
+                      step_usec * 1e-6, np.random.default_rng(1))
+    s, out = initial_state(), {}
+    while s.time_usec < 20_000_000:
+        command = manoeuvre(s.time_usec // 30000 * 0.03)
+        s = model.step(s, command, step_usec, env.forcing(s.time_usec * 1e-6, s))
+        if s.time_usec % 30000 == 0:
+            out[s.time_usec] = s
+    return out
+
+
+@pytest.mark.parametrize("environment", [
+    {}, {"current_speed_mps": 0.3, "current_towards_deg": 90.0, "wind_speed_mps": 4.0,
+         "wind_towards_deg": 200.0}], ids=["calm", "current_and_wind"])
+def test_configured_step_tracks_a_fine_step_reference(config: BoatConfig, model: BoatModel,
+                                                      environment: dict[str, float]) -> None:
+    # The 10 ms step against 1 ms over 20 s of hard manoeuvring. Measured: 0.3 mm / 0.003 deg
+    # in calm water, 2.5 mm / 0.03 deg with wind (its drag is held over the step, first
+    # order). The bounds, 1 cm and 0.1 deg, are 50x below the GPS noise and the heading
+    # noise the autopilot sees, so the coarse step is invisible to it.
+    assert config.physics_step_usec == 10000
+    coarse = fly_manoeuvre(model, config, config.physics_step_usec, **environment)
+    fine = fly_manoeuvre(model, config, 1000, **environment)
+    assert coarse.keys() == fine.keys() and len(fine) == 666
+    for t, ref in fine.items():
+        s = coarse[t]
+        assert math.hypot(s.north_m - ref.north_m, s.east_m - ref.east_m) < 0.01, t
+        assert abs(math.degrees(wrap_pi(s.yaw_rad - ref.yaw_rad))) < 0.1, t
+        assert s.rpm == pytest.approx(ref.rpm, abs=5.0)
+        assert s.u_mps == pytest.approx(ref.u_mps, abs=2e-3)
+        assert s.nozzle_rad == pytest.approx(ref.nozzle_rad, abs=1e-12)
+        assert s.bucket == pytest.approx(ref.bucket, abs=1e-12)
+    assert max(abs(s.r_radps) for s in fine.values()) > 0.5  # the manoeuvre turns hard
+
+
+def test_servos_move_inside_the_step(model: BoatModel) -> None:
+    # Without wind, the only error of a coarse step is RK4's own: a helm that acted at the
+    # step's start (the servo position held over the step) would miss by centimetres.
+    s0 = initial_state()
+    coarse, fine = s0, s0
+    for k in range(2000):
+        command = manoeuvre(k * 0.01 // 0.03 * 0.03)
+        coarse = model.step(coarse, command, 10000)
+        for _ in range(10):
+            fine = model.step(fine, command, 1000)
+    assert coarse.time_usec == fine.time_usec == 20_000_000
+    assert math.hypot(coarse.north_m - fine.north_m, coarse.east_m - fine.east_m) < 1e-3
+    assert abs(wrap_pi(coarse.yaw_rad - fine.yaw_rad)) < math.radians(0.01)
+
+
+def test_dynamic_and_quasi_steady_current_agree_on_the_hull(model: BoatModel) -> None:
+    """The two integrators share the hull: at a step that resolves L/R they agree."""
+    def run(integrate: Integrator) -> StepResult:
+        x = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # yaw, u, v, r, omega, i, nozzle, bucket
+        out: StepResult | None = None
+        for _ in range(10000):  # 0.2 s at 20 us
+            out = integrate(*x, 1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 2e-5)
+            x = out[2:6] + out[8:12]
+        assert out is not None
+        return out
+
+    assert model.resolves_current(2e-5)
+    dynamic, quasi = run(model.integrate_dynamic), run(model.integrate)
+    assert dynamic[8] != quasi[8]  # the shaft speeds differ, by the current's lag only
+    assert dynamic[8] == pytest.approx(quasi[8], rel=2e-3)
+    assert dynamic[5] == pytest.approx(quasi[5], rel=2e-3)  # yaw rate
+    assert dynamic[10] == quasi[10]  # nozzle

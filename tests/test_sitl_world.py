@@ -39,14 +39,29 @@ def test_same_seed_gives_identical_output_and_different_seed_differs() -> None:
 
 
 def test_truth_csv_has_a_value_per_column() -> None:
-    world = World(load_boat_config(), HOME, seed=1)
+    config = load_boat_config()
+    step = config.physics_step_usec
+    world = World(config, HOME, seed=1)
     rows: list[str] = []
     world.advance(ActuatorCommand(0, 0.5, 0.0, 0.0), 30000, lambda s: rows.append(truth_csv_row(s)))
-    assert len(rows) == 6  # one per 5 ms physics step
+    assert len(rows) == 30000 // step  # one per physics step
     header = truth_csv_header().split(",")
     assert header[0] == "time_usec"
     assert all(len(r.split(",")) == len(header) for r in rows)
-    assert [int(r.split(",")[0]) for r in rows] == list(range(5000, 30001, 5000))
+    assert [int(r.split(",")[0]) for r in rows] == list(range(step, 30001, step))
+
+
+def test_recording_the_truth_does_not_change_the_run() -> None:
+    config = load_boat_config()
+    recorded, plain = (World(config, HOME, seed=8, environment=ROUGH) for _ in range(2))
+    rows: list[str] = []
+    for k in range(50):
+        command = ActuatorCommand(0, 0.8, math.sin(k * 0.1), 0.0)
+        a = recorded.advance(command, 30000, lambda s: rows.append(truth_csv_row(s)))
+        b = plain.advance(command, 30000)
+        assert a == b
+    assert recorded.state == plain.state
+    assert rows[-1] == truth_csv_row(plain.state)
 
 
 def test_frame_truth_matches_state_and_local_frame() -> None:
@@ -106,7 +121,7 @@ def test_default_config_file_matches_the_documented_defaults() -> None:
     assert load_boat_config() == BoatConfig()
     config = load_boat_config()
     assert (config.physics_step_usec, config.frame_period_usec, config.imu_period_usec) == (
-        5000, 30000, 10000)
+        10000, 30000, 10000)
 
 
 def write_variant(tmp_path: Path, old: str, new: str) -> Path:
