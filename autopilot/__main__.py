@@ -67,7 +67,11 @@ def _parse_param(text: str) -> tuple[str, float]:
 
 
 async def _serve(autopilot: Autopilot, sim: str | None, gcs: Sequence[str]) -> None:
-    await autopilot.open(sim, gcs)
+    try:
+        await autopilot.open(sim, gcs)
+    except LinkError:
+        autopilot.close()  # inside the loop: the transports opened so far close cleanly
+        raise
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -106,7 +110,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         asyncio.run(_serve(autopilot, config.links.sim, config.links.gcs))
     except LinkError as exc:
-        autopilot.close()
         fail(PROG, str(exc))
     except KeyboardInterrupt:
         autopilot.close()

@@ -152,6 +152,9 @@ class Autopilot:
     def _on_sim_datagram(self, link: MavLink, datagram: bytes) -> None:
         frame = decode_frame(link.decode_raw(datagram))
         for issue in frame.issues:
+            # A sample the decoder refused (NaN, missing fields) never reaches the filter.
+            sensor = issue.kind.split("_", 1)[0]
+            self.vehicle.rejected[sensor] = self.vehicle.rejected.get(sensor, 0) + 1
             self._say_once(f"hil:{issue.kind}", f"Simulator: {issue.text}")
         last_sensor = frame.last_sensor_usec
         if last_sensor is None:
@@ -168,25 +171,23 @@ class Autopilot:
         self._gcs_tick()
 
     def _feed(self, frame: HilFrame) -> None:
-        """Samples in time order: the IMU with its magnetometer, then GPS and RPM."""
+        """Samples in time order: each HIL_SENSOR's IMU and magnetometer, then GPS and RPM."""
         offset = self._sim_offset_usec
-        mag_by_time = {m.time_usec: m for m in frame.mag}
         vehicle = self.vehicle
-        for imu in frame.imu:
-            mag = mag_by_time.get(imu.time_usec)
-            if offset:
-                imu = dataclasses.replace(imu, time_usec=imu.time_usec + offset)
-            self.clock.advance_to(imu.time_usec)
-            vehicle.on_imu(imu)
-            if mag is not None:
-                vehicle.on_mag(_shifted(mag, offset))
+        clock = self.clock
+        for sensor in frame.sensors:
+            clock.advance_to(sensor.time_usec + offset)
+            if sensor.imu is not None:
+                vehicle.on_imu(_shifted(sensor.imu, offset))
+            if sensor.mag is not None:
+                vehicle.on_mag(_shifted(sensor.mag, offset))
         for fix in frame.gps:
             vehicle.on_gps(_shifted(fix, offset))
         for rpm in frame.rpm:
             vehicle.on_rpm(_shifted(rpm, offset))
 
     def _resume_from_free_run(self, frame: HilFrame) -> None:
-        first = frame.imu[0].time_usec
+        first = frame.sensors[0].time_usec
         self._sim_offset_usec = max(0, self.clock.now_usec() + self._period_usec - first)
         self._free_running = False
         self.vehicle.say(SEVERITY_WARNING, "Simulator back: following its time again")

@@ -46,6 +46,10 @@ class AutopilotConfig:
     source: str = "defaults"
 
 
+class _FlagError(ConfigError):
+    """A bad command-line value: reported under the flag's name, not the file's."""
+
+
 _ENVIRONMENT = {
     "JETPILOT_SIM": "sim",
     "JETPILOT_GCS": "gcs",
@@ -104,12 +108,22 @@ def load_config(
                     raise ConfigError(f"{variable}: must be an integer, got {value!r}") from None
             else:
                 links_table[key] = value
-        for key, value in (overrides or {}).items():
-            if value is not None:
-                links_table[key] = list(value) if isinstance(value, tuple | list) else value
-        links = from_dict(LinkConfig, links_table, "links")
+        from_dict(LinkConfig, links_table, "links")  # the file and environment alone
+        flags = {k: v for k, v in (overrides or {}).items() if v is not None}
+        for key, value in flags.items():
+            links_table[key] = list(value) if isinstance(value, tuple | list) else value
+        try:
+            links = from_dict(LinkConfig, links_table, "links")
+        except ConfigError as exc:
+            key = str(exc).split(":", 1)[0].removeprefix("links.").split("[")[0]
+            if key in flags:  # a flag's fault, not the file's: name the flag
+                flag = "--" + key.replace("_", "-")
+                raise _FlagError(f"{flag}:{str(exc).split(':', 1)[1]}") from None
+            raise
         estimator = from_dict(EstimatorConfig, data.get("estimator", {}), "estimator")
         params = _check_params(data.get("params", {}), "params", PARAMETERS)
+    except _FlagError:
+        raise
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
     if links.actuators not in ACTUATOR_BACKENDS:

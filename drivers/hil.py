@@ -146,6 +146,7 @@ def encode_actuators(
 
 @dataclass(frozen=True, slots=True)
 class SensorDecode:
+    time_usec: int  # of the message, valid samples or not: lockstep answers it
     imu: ImuSample | None
     mag: MagSample | None
     issues: tuple[Issue, ...] = ()
@@ -174,7 +175,7 @@ def decode_sensor(raw: RawPacket) -> SensorDecode:
             issues.append(
                 Issue("mag_nonfinite", f"HIL_SENSOR at {t} us: non-finite mag {field_gauss}")
             )
-    return SensorDecode(imu, mag, tuple(issues))
+    return SensorDecode(t, imu, mag, tuple(issues))
 
 
 def decode_gps(raw: RawPacket) -> GpsFix:
@@ -268,6 +269,7 @@ def decode_actuators(raw: RawPacket, previous: ActuatorCommand | None = None) ->
 class HilFrame:
     """Everything the HIL messages of one datagram carry."""
 
+    sensors: list[SensorDecode] = field(default_factory=list)  # every HIL_SENSOR, in order
     imu: list[ImuSample] = field(default_factory=list)
     mag: list[MagSample] = field(default_factory=list)
     gps: list[GpsFix] = field(default_factory=list)
@@ -278,7 +280,8 @@ class HilFrame:
 
     @property
     def last_sensor_usec(self) -> int | None:
-        return self.imu[-1].time_usec if self.imu else None
+        """The time of the datagram's last HIL_SENSOR, valid or not: what lockstep waits for."""
+        return self.sensors[-1].time_usec if self.sensors else None
 
 
 def decode_frame(packets: Iterable[RawPacket]) -> HilFrame:
@@ -289,9 +292,10 @@ def decode_frame(packets: Iterable[RawPacket]) -> HilFrame:
         msgid = raw.spec.msgid
         if msgid == HIL_SENSOR.msgid:
             s = decode_sensor(raw)
+            frame.sensors.append(s)
+            last_time = s.time_usec
             if s.imu is not None:
                 frame.imu.append(s.imu)
-                last_time = s.imu.time_usec
             if s.mag is not None:
                 frame.mag.append(s.mag)
             frame.issues.extend(s.issues)

@@ -107,7 +107,7 @@ def _convert(hint: Any, value: Any, key: str, meta: Any) -> Any:
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{key}: must be an integer, got {value!r}")
-        _check_bounds(float(value), key, meta)
+        _check_bounds(value, key, meta)
         return value
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -124,7 +124,7 @@ def _convert(hint: Any, value: Any, key: str, meta: Any) -> Any:
     raise TypeError(f"unsupported config field type {hint!r} for {key}")
 
 
-def _check_bounds(value: float, key: str, meta: Any) -> None:
+def _check_bounds(value: float | int, key: str, meta: Any) -> None:
     lo, hi = meta.get("lo"), meta.get("hi")
     unit = f" {meta['unit']}" if meta.get("unit") else ""
     if lo is not None and (value <= lo if meta.get("lo_open") else value < lo):

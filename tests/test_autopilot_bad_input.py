@@ -11,7 +11,6 @@ import socket
 import time
 from pathlib import Path
 
-import pytest
 from autopilot_harness import (
     HOST,
     QUICK_WATCHDOG_TOML,
@@ -75,11 +74,6 @@ def test_nan_gyro_keeps_the_process_answering_and_is_reported_once(tmp_path: Pat
         stopped_summary(ap)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="drivers/hil.decode_frame drops a non-finite HIL_SENSOR before the Vehicle sees it "
-    "and autopilot/app.py counts frame.issues nowhere: summary.json shows no rejection",
-)
 def test_nan_gyro_samples_are_counted_in_the_summary(tmp_path: Path) -> None:
     bad_samples = 5
     with Autopilot(tmp_path) as ap:
@@ -94,11 +88,6 @@ def test_nan_gyro_samples_are_counted_in_the_summary(tmp_path: Path) -> None:
     assert rejected.get("imu", 0) + counters["imu_bad"] >= bad_samples, summary
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="autopilot/app.py answers with frame.last_sensor_usec, the last *valid* IMU "
-    "sample, so a frame whose last HIL_SENSOR is NaN never gets the answer lockstep waits for",
-)
 def test_a_frame_ending_in_a_nan_sample_still_gets_its_lockstep_answer(tmp_path: Path) -> None:
     with Autopilot(tmp_path) as ap:
         ap.sync()
@@ -202,20 +191,10 @@ def test_sysid_zero_is_a_usage_error(tmp_path: Path) -> None:
     assert_usage_error(["--sysid", "0", "--log-dir", str(tmp_path)], "sysid")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="autopilot/__main__.py closes the links after asyncio.run() returned, on a closed "
-    "loop: RuntimeError traceback and exit 1 instead of the LinkError line and exit 2",
-)
 def test_bogus_sim_url_is_a_usage_error(tmp_path: Path) -> None:
     assert_usage_error(["--sim", "bogus:1", "--log-dir", str(tmp_path)], "bogus:1")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="autopilot/__main__.py closes the links after asyncio.run() returned, on a closed "
-    "loop: RuntimeError traceback and exit 1 instead of the LinkError line and exit 2",
-)
 def test_port_in_use_is_a_usage_error(tmp_path: Path) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
         taken.bind((HOST, 0))
