@@ -7,9 +7,13 @@ ArduPilot, clearing never switches the mode back; the operator does.
 - gcs: no ground-station heartbeat for FS_GCS_TIMEOUT, only after one was
   seen and only while armed. FS_ACTION 0 HOLD, 1 RTL (HOLD if RTL is
   impossible), 2 continue in AUTO (HOLD in any other mode).
-- position: GPS silent past FS_GPS_TIMEOUT, no 3D fix, or the estimator
-  unhealthy: HOLD in the modes that need a position. Enforced while active,
-  so entering such a mode again falls back to HOLD (said each time).
+- gps: GPS silent past FS_GPS_TIMEOUT or without a 3D fix: reported only. The
+  estimator dead-reckons through an outage and the mission goes on while its
+  position stays healthy; a short outage must not stop a mission.
+- position: the estimator's position unhealthy (its uncertainty past its
+  threshold, or never initialised): HOLD in the modes that need a position.
+  Enforced while active, so entering such a mode again falls back to HOLD
+  (said each time).
 - imu: IMU silent past FS_IMU_TIMEOUT (after it was heard): HOLD in any
   automatic mode; the estimate cannot be trusted.
 - mag: magnetometer silent past FS_MAG_TIMEOUT: reported only; the
@@ -26,7 +30,7 @@ from autopilot.params import FS_ACTION_CONTINUE, FS_ACTION_RTL, Params
 from autopilot.types import NavState
 from drivers.samples import ActuatorCommand
 
-FAILSAFES = ("gcs", "position", "imu", "mag", "overrun")
+FAILSAFES = ("gcs", "gps", "position", "imu", "mag", "overrun")
 
 
 class Failsafes:
@@ -71,7 +75,15 @@ class Failsafes:
             self.active["gcs"] = False
             out.append("Failsafe cleared: GCS heartbeat back")
 
-        cause = self._position_cause(nav, sensors, time_usec)
+        gps_cause = self._gps_cause(sensors, time_usec)
+        if gps_cause is not None and not self.active["gps"]:
+            self.active["gps"] = True
+            out.append(f"Failsafe: {gps_cause}, dead reckoning")
+        elif gps_cause is None and self.active["gps"]:
+            self.active["gps"] = False
+            out.append("Failsafe cleared: GPS fix back")
+
+        cause = self._position_cause(nav)
         if cause is not None:
             if not self.active["position"]:
                 self.active["position"] = True
@@ -118,16 +130,18 @@ class Failsafes:
             out.append("Failsafe cleared: control loop on time")
         return out
 
-    def _position_cause(
-        self, nav: NavState | None, sensors: SensorWatch, time_usec: int
-    ) -> str | None:
+    def _gps_cause(self, sensors: SensorWatch, time_usec: int) -> str | None:
         gps_silent = sensors.silent_s("gps", time_usec)
         if gps_silent is not None and gps_silent > self._params["FS_GPS_TIMEOUT"]:
             return f"GPS silent for {gps_silent:.1f} s"
         if gps_silent is not None and sensors.gps_fix_type < GPS_FIX_3D:
             return f"GPS lost its fix (type {sensors.gps_fix_type})"
-        if nav is not None and not nav.healthy:
-            return "estimator unhealthy"
+        return None
+
+    @staticmethod
+    def _position_cause(nav: NavState | None) -> str | None:
+        if nav is not None and not nav.position_healthy:
+            return f"position estimate unhealthy ({nav.position_std_m:.1f} m)"
         return None
 
     def _hold_if(self, machine: ModeMachine, nav: NavState | None, condition: bool) -> str:

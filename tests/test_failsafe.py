@@ -89,30 +89,44 @@ def test_gcs_loss_rtl_and_continue_actions() -> None:
     assert rig.tick(6 * S) == ["Failsafe: GCS lost for 6.0 s, LOITER -> HOLD"]
 
 
-def test_gps_loss_holds_in_position_modes_only() -> None:
+def test_gps_loss_is_reported_and_the_mission_dead_reckons() -> None:
     rig = Rig()
     rig.tick(S)
     rig.silent.add("gps")
     assert rig.tick(2 * S) == []
-    assert rig.tick(3 * S + 500_000) == ["Failsafe: GPS silent for 2.5 s, AUTO -> HOLD"]
+    assert rig.tick(3 * S + 500_000) == ["Failsafe: GPS silent for 2.5 s, dead reckoning"]
+    assert rig.machine.mode == AUTO  # a short outage must not stop the mission
     assert rig.tick(4 * S) == []
-    # Entering a position mode again while GPS is out falls back to HOLD, said each time.
-    assert rig.machine.set_mode(LOITER, nav()) is None
-    assert rig.tick(5 * S) == ["Failsafe: GPS silent for 4.0 s, LOITER -> HOLD"]
     rig.silent.discard("gps")
-    assert rig.tick(6 * S) == ["Failsafe cleared: position estimate back"]
-    assert rig.machine.mode == HOLD
+    assert rig.tick(6 * S) == ["Failsafe cleared: GPS fix back"]
+    assert rig.machine.mode == AUTO
 
     manual = Rig(MANUAL)
     manual.fix = 1
-    assert manual.tick(S) == ["Failsafe: GPS lost its fix (type 1), no action in MANUAL"]
+    assert manual.tick(S) == ["Failsafe: GPS lost its fix (type 1), dead reckoning"]
     assert manual.machine.mode == MANUAL
 
 
-def test_unhealthy_estimator_holds() -> None:
+def test_unhealthy_position_estimate_holds_in_position_modes_only() -> None:
     rig = Rig(LOITER)
-    assert rig.tick(S, nav(healthy=False)) == ["Failsafe: estimator unhealthy, LOITER -> HOLD"]
-    assert rig.tick(2 * S, nav()) == ["Failsafe cleared: position estimate back"]
+    assert rig.tick(S, nav(healthy=False)) == [
+        "Failsafe: position estimate unhealthy (0.5 m), LOITER -> HOLD"
+    ]
+    assert rig.tick(2 * S, nav(healthy=False)) == []
+    # Entering a position mode again while the estimate is bad falls back to HOLD, said each time.
+    rig.machine.mode = LOITER
+    assert rig.tick(3 * S, nav(healthy=False)) == [
+        "Failsafe: position estimate unhealthy (0.5 m), LOITER -> HOLD"
+    ]
+    assert rig.tick(4 * S, nav()) == ["Failsafe cleared: position estimate back"]
+    assert rig.machine.mode == HOLD
+
+    manual = Rig(MANUAL)
+    assert manual.tick(S, nav(healthy=False)) == [
+        "Failsafe: position estimate unhealthy (0.5 m), no action in MANUAL"
+    ]
+    assert manual.machine.mode == MANUAL
+
 
 
 def test_imu_silence_holds_and_mag_silence_reports() -> None:
