@@ -158,6 +158,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--peer-timeout", metavar="S", type=float, default=5.0,
                    help="lockstep: give up, exit 1, when the peer is silent this long "
                         "(default 5)")  # fmt: skip
+    p.add_argument("--pause-at", metavar="S", type=float, action="append", default=[],
+                   help="lockstep: hold still at S simulated seconds until SIGUSR1, so a "
+                        "ground station can act at an exact time (the scenario runner does); "
+                        "repeatable")  # fmt: skip
     p.add_argument("--startup-timeout", metavar="S", type=float, default=60.0,
                    help="lockstep: how long to resend the first frame waiting for a peer "
                         "(default 60)")  # fmt: skip
@@ -188,9 +192,12 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
     for name, value, lo in (("--speedup", args.speedup, 0.0), ("--duration", args.duration, 0.0),
                             ("--retry-ms", args.retry_ms, 0.0),
                             ("--peer-timeout", args.peer_timeout, 0.0),
-                            ("--startup-timeout", args.startup_timeout, 0.0)):  # fmt: skip
+                            ("--startup-timeout", args.startup_timeout, 0.0),
+                            *(("--pause-at", t, 0.0) for t in args.pause_at)):  # fmt: skip
         if value is not None and not (math.isfinite(value) and value > lo):
             raise UsageError(f"{name}: must be a positive number, got {value}")
+    if args.pause_at and not args.lockstep:
+        raise UsageError("--pause-at: needs --lockstep")
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed: must be >= 0, got {args.seed}")
     if not 0 < args.sysid < 256:
@@ -217,6 +224,7 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
         peer_timeout_s=args.peer_timeout,
         startup_timeout_s=args.startup_timeout,
         sysid=args.sysid,
+        pause_at_s=tuple(args.pause_at),
     )
     with ExitStack() as files:
         on_step = None
@@ -235,10 +243,11 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
             loop = asyncio.get_running_loop()
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.add_signal_handler(sig, link.stop)
+            loop.add_signal_handler(signal.SIGUSR1, link.resume)
             try:
                 await link.run()
             finally:
-                for sig in (signal.SIGINT, signal.SIGTERM):
+                for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
                     loop.remove_signal_handler(sig)
                 print(link.stats.summary(), file=out, flush=True)
     return 0

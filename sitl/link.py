@@ -54,6 +54,7 @@ class LinkOptions:
     startup_timeout_s: float = 60.0
     sysid: int = 1
     compid: int = 1
+    pause_at_s: tuple[float, ...] = ()  # lockstep: hold still at each until resume() (SIGUSR1)
 
 
 class PeerSilent(Exception):
@@ -123,10 +124,35 @@ class SimLink:
         self._stop = asyncio.Event()
         self._answered = False
         self._last_answer = 0.0
+        self._resume = asyncio.Event()
+        self._pauses = sorted(round(t * 1e6) for t in options.pause_at_s)
+        self.pauses_done = 0
 
     def stop(self) -> None:
         """Finish after the current frame (signal handlers call this)."""
         self._stop.set()
+
+    def resume(self) -> None:
+        """Go on after a pause of `pause_at_s` (SIGUSR1 calls this)."""
+        self._resume.set()
+
+    async def _pause_if_due(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Hold the world still at each time of `pause_at_s`, so that a ground station can
+        act at an exact simulated time: the run then does not depend on the machine's speed.
+        """
+        if self.pauses_done >= len(self._pauses):
+            return
+        if self.world.time_usec < self._pauses[self.pauses_done]:
+            return
+        self.pauses_done += 1
+        print(f"sitl: paused at {self.world.time_usec * 1e-6:.3f} s", file=self._log, flush=True)
+        stop = asyncio.ensure_future(self._stop.wait())
+        resume = asyncio.ensure_future(self._resume.wait())
+        await asyncio.wait({stop, resume}, return_when=asyncio.FIRST_COMPLETED)
+        stop.cancel()
+        resume.cancel()
+        self._resume.clear()
+        self._last_answer = loop.time()  # the pause is not the peer's silence
 
     async def run(self) -> LinkStats:
         loop = asyncio.get_running_loop()
@@ -160,6 +186,9 @@ class SimLink:
     async def _run_lockstep(self, loop: asyncio.AbstractEventLoop) -> None:
         opts = self.options
         while not self._done():
+            await self._pause_if_due(loop)
+            if self._stop.is_set():
+                return
             datagram, expected = self._step()
             self.endpoint.send(datagram)
             waited_since = loop.time()

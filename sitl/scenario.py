@@ -1,13 +1,20 @@
 """`python -m sitl.scenario FILE.toml --json`: one scenario, end to end, measured.
 
 Starts the real simulator and the real autopilot as two processes talking over
-UDP in lockstep, as fast as they go; then acts as a ground station over
-MAVLink 2: uploads the scenario's mission, waits until the vehicle is
-armable, arms, switches to AUTO, and follows the run until the mission is
-complete or the scenario's time is up. Ground-station heartbeats go out once a
-second of the vehicle's time (as a GCS would at 1x), and stop during any
-`gcs_link_loss` fault. Then both processes are stopped and the run is scored
-against the simulator's ground truth (CONTRACT.md lists the JSON keys).
+UDP in lockstep, as fast as they go, and acts as their ground station over
+MAVLink 2: uploads the mission, arms and engages AUTO (or GUIDED heading
+holds), and follows the run until the mission is complete or the scenario's
+time is up. Then both processes are stopped and the run is scored against the
+simulator's ground truth (CONTRACT.md lists the JSON keys; more are added).
+
+Deterministic: whatever the ground station changes, it changes while the
+simulator holds still (`--pause-at`, resumed by SIGUSR1), and each change is
+confirmed before the world moves on. The run therefore does not depend on the
+speed of the machine: the same scenario and seed give the same truth, byte for
+byte. Ground-station heartbeats go out once per second of the vehicle's time
+and stop during a `gcs_link_loss` fault; without such a fault the GCS
+failsafe is set to carry on (FS_ACTION=2), because a wall-clock process
+cannot promise heartbeats in simulated time at 100x.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import signal
 import sys
 import tempfile
 import time
@@ -23,189 +31,81 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from drivers.cli import ArgumentParser, fail
 from drivers.geo import LocalFrame
-from drivers.mavlink import Encoder, MAVLinkMessage, Parser
-from drivers.tomlconfig import ConfigError, read_toml
+from drivers.mavlink import MAVLinkMessage
+from drivers.tomlconfig import ConfigError
 from drivers.udp import LinkError, UdpEndpoint
 from sitl.cli import Scenario, load_scenario
+from sitl.ground_station import GCS_HEARTBEAT, GroundStation, command_long, heading_target
 from sitl.launch import Process, free_udp_port
 from sitl.scenario_metrics import (
     LegSpan,
+    Truth,
     cross_track_stats,
     heading_rms_deg,
+    heading_step_response,
+    position_errors,
     position_rms,
     read_truth,
+    station_keeping,
 )
+from sitl.scenario_plan import GuidedStep, Plan, Waypoint, load_plan, mission_items
 
 PROG = "python -m sitl.scenario"
-GCS_SYSID, GCS_COMPID = 255, 190
-VEHICLE_SYSID = 1
-AUTO = 10
-PREARM_CHECK_BIT = mav.MAV_SYS_STATUS_PREARM_CHECK
-REQUEST_RETRY_S = 2.0
-GCS_HEARTBEAT = mav.MAVLink_heartbeat_message(
-    mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE, 3
-)  # wall time between repeats of an unanswered request
+AUTO, GUIDED = 10, 15
+REQUEST_RETRY_S = 1.0  # wall time between repeats of an unanswered request
+STEP_TIMEOUT_S = 30.0  # wall time one ground-station step may take before the run fails
+CONFIRM = mav.MAV_CMD_REQUEST_MESSAGE  # answered in order, so its ACK confirms what came before
 
 
-@dataclass(frozen=True)
-class Waypoint:
-    north_m: float
-    east_m: float
-    speed_mps: float | None
-
-
-def load_mission(path: str | Path) -> tuple[Waypoint, ...]:
-    data = read_toml(path)
-    entries = data.get("mission", [])
-    if not isinstance(entries, list) or not entries:
-        raise ConfigError(f"{path}: mission: at least one [[mission]] waypoint is needed")
-    waypoints = []
-    for i, entry in enumerate(entries):
-        where = f"{path}: mission[{i}]"
-        if not isinstance(entry, dict):
-            raise ConfigError(f"{where}: must be a table")
-        unknown = sorted(set(entry) - {"north_m", "east_m", "speed_mps"})
-        if unknown:
-            raise ConfigError(f"{where}.{unknown[0]}: unknown key")
-        values = {}
-        for key in ("north_m", "east_m", "speed_mps"):
-            value = entry.get(key)
-            if value is None:
-                if key != "speed_mps":
-                    raise ConfigError(f"{where}.{key}: missing")
-                continue
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not math.isfinite(value)
-            ):
-                raise ConfigError(f"{where}.{key}: must be a number, got {value!r}")
-            values[key] = float(value)
-        speed = values.get("speed_mps")
-        if speed is not None and not 0.0 < speed <= 10.0:
-            raise ConfigError(f"{where}.speed_mps: must be in (0, 10], got {speed}")
-        waypoints.append(Waypoint(values["north_m"], values["east_m"], speed))
-    return tuple(waypoints)
-
-
-def mission_items(scenario: Scenario, waypoints: Sequence[Waypoint]) -> list[MAVLinkMessage]:
-    """MISSION_ITEM_INTs: home at 0 (ArduPilot's rule), a DO_CHANGE_SPEED before a leg's speed."""
-    frame = LocalFrame(scenario.home.lat_deg, scenario.home.lon_deg)
-    items: list[MAVLinkMessage] = []
-
-    def add(
-        command: int, mav_frame: int, params: tuple[float, ...], lat: float, lon: float
-    ) -> None:
-        items.append(
-            mav.MAVLink_mission_item_int_message(
-                VEHICLE_SYSID,
-                1,
-                len(items),
-                mav_frame,
-                command,
-                0,
-                1,
-                *params,
-                round(lat * 1e7),
-                round(lon * 1e7),
-                0.0,
-                mav.MAV_MISSION_TYPE_MISSION,
-            )
-        )
-
-    add(mav.MAV_CMD_NAV_WAYPOINT, 0, (0, 0, 0, 0), scenario.home.lat_deg, scenario.home.lon_deg)
-    for wp in waypoints:
-        if wp.speed_mps is not None:
-            add(mav.MAV_CMD_DO_CHANGE_SPEED, 2, (1, wp.speed_mps, -1, 0), 0.0, 0.0)
-        lat, lon, _ = frame.to_geodetic(wp.north_m, wp.east_m)
-        add(mav.MAV_CMD_NAV_WAYPOINT, 3, (0, 0, 0, 0), lat, lon)
-    return items
+class RunFailed(Exception):
+    """The run could not go on; the message says why in one line."""
 
 
 @dataclass
 class Observed:
     """What the ground station saw, on the vehicle's clock (microseconds)."""
 
-    positions: list[tuple[int, float, float]] = field(default_factory=list)  # t, lat, lon
+    positions: list[tuple[int, float, float]] = field(default_factory=list)  # t, north, east
     attitudes: list[tuple[int, float]] = field(default_factory=list)  # t, yaw
     gps: list[tuple[int, float, float]] = field(default_factory=list)
     reached: dict[int, int] = field(default_factory=dict)  # seq -> t
     statustext: list[str] = field(default_factory=list)
-    auto_start_usec: int | None = None
-
-
-class GroundStation:
-    def __init__(self, endpoint: UdpEndpoint) -> None:
-        self.endpoint = endpoint
-        self.encoder = Encoder(GCS_SYSID, GCS_COMPID)
-        self.parser = Parser()
-        self.time_usec = 0  # the vehicle's time, from time_boot_ms
-        self.heartbeat: MAVLinkMessage | None = None
-        self.sys_status: MAVLinkMessage | None = None
-
-    def send(self, msg: MAVLinkMessage) -> None:
-        self.endpoint.send(self.encoder.encode(msg))
-
-    async def receive(self, timeout_s: float) -> list[MAVLinkMessage]:
-        datagram = await self.endpoint.recv(timeout_s)
-        if datagram is None:
-            return []
-        messages = self.parser.feed(datagram)
-        for msg in messages:
-            boot_ms = getattr(msg, "time_boot_ms", None)
-            if boot_ms is not None and msg.get_srcSystem() == VEHICLE_SYSID:
-                self.time_usec = max(self.time_usec, int(boot_ms) * 1000)
-            kind = msg.get_type()
-            if kind == "HEARTBEAT" and msg.get_srcSystem() == VEHICLE_SYSID:
-                self.heartbeat = msg
-            elif kind == "SYS_STATUS":
-                self.sys_status = msg
-        return messages
-
-    @property
-    def armed(self) -> bool:
-        hb = self.heartbeat
-        return hb is not None and bool(hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-
-    @property
-    def mode(self) -> int | None:
-        return None if self.heartbeat is None else int(self.heartbeat.custom_mode)
-
-    @property
-    def armable(self) -> bool:
-        status = self.sys_status
-        return status is not None and bool(status.onboard_control_sensors_health & PREARM_CHECK_BIT)
+    acks: dict[int, int] = field(default_factory=dict)  # command -> last result
+    mission_ack: int | None = None
+    engaged_usec: int | None = None
+    complete_usec: int | None = None
 
 
 class Runner:
-    def __init__(
-        self,
-        path: Path,
-        scenario: Scenario,
-        waypoints: Sequence[Waypoint],
-        work_dir: Path,
-        params: Sequence[str],
-    ) -> None:
+    def __init__(self, path: Path, scenario: Scenario, plan: Plan, work_dir: Path,
+                 extra_params: Sequence[str] = ()) -> None:  # fmt: skip
         self.path = path
         self.scenario = scenario
-        self.waypoints = waypoints
+        self.plan = plan
         self.work_dir = work_dir
-        self.params = params
-        self.items = mission_items(scenario, waypoints)
-        self.nav_seqs = [
-            item.seq for item in self.items[1:] if item.command == mav.MAV_CMD_NAV_WAYPOINT
-        ]
+        self.items = mission_items(scenario.home, plan.waypoints) if plan.waypoints else []
+        self.nav_seqs = [m.seq for m in self.items[1:] if m.command == mav.MAV_CMD_NAV_WAYPOINT]
         self.observed = Observed()
-        self.faults = [f for f in scenario.faults if f.kind == "gcs_link_loss"]
+        self.frame = LocalFrame(scenario.home.lat_deg, scenario.home.lon_deg)
+        self.link_faults = [f for f in scenario.faults if f.kind == "gcs_link_loss"]
+        params = [f"{name}={value!r}" for name, value in plan.params]
+        if not self.link_faults and not any(p.startswith("FS_ACTION=") for p in params):
+            params.append("FS_ACTION=2")
+        self.params = [*params, *extra_params]
         self.failure: str | None = None
+        self._gs: GroundStation | None = None
+        self._sim: Process | None = None
+        self._autopilot: Process | None = None
+        self._sim_log_offset = 0
+        self._pauses_seen = 0
+        self._next_heartbeat_usec = 0
 
-    def _gcs_link_down(self, time_usec: int) -> bool:
-        t = time_usec * 1e-6
-        return any(f.start_s <= t < f.start_s + f.duration_s for f in self.faults)
+    # --- the run -------------------------------------------------------------------------------
 
     async def run(self) -> dict[str, Any]:
         sim_port, gcs_port = free_udp_port(), free_udp_port()
@@ -213,132 +113,218 @@ class Runner:
         log_dir = self.work_dir / "logs"
         duration = self.scenario.duration_s or 300.0
         endpoint = await UdpEndpoint.open(f"udpin:127.0.0.1:{gcs_port}")
-        gs = GroundStation(endpoint)
+        self._gs = GroundStation(endpoint)
         param_args = [arg for p in self.params for arg in ("--param", p)]
-        autopilot = Process(
+        self._autopilot = Process(
             "autopilot",
-            [
-                "-m",
-                "autopilot",
-                "--sim",
-                f"udpin:127.0.0.1:{sim_port}",
-                "--gcs",
-                f"udpout:127.0.0.1:{gcs_port}",
-                "--log-dir",
-                str(log_dir),
-                *param_args,
-            ],
+            ["-m", "autopilot", "--sim", f"udpin:127.0.0.1:{sim_port}",
+             "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--log-dir", str(log_dir), *param_args],
             self.work_dir / "autopilot.out",
-        )
-        sim = Process(
+        )  # fmt: skip
+        pause_args = [arg for t in self.plan.pause_times_s for arg in ("--pause-at", repr(t))]
+        self._sim = Process(
             "sitl",
-            [
-                "-m",
-                "sitl",
-                "--lockstep",
-                "--connect",
-                f"udpout:127.0.0.1:{sim_port}",
-                "--scenario",
-                str(self.path),
-                "--truth",
-                str(truth_path),
-                "--duration",
-                repr(duration),
-            ],
+            ["-m", "sitl", "--lockstep", "--connect", f"udpout:127.0.0.1:{sim_port}",
+             "--scenario", str(self.path), "--truth", str(truth_path),
+             "--duration", repr(duration), *pause_args],
             self.work_dir / "sitl.out",
-        )
+        )  # fmt: skip
         wall_start = time.monotonic()
         try:
-            await self._fly(gs, sim, autopilot)
+            await self._fly()
+        except RunFailed as exc:
+            self.failure = str(exc)
         finally:
             wall_time = time.monotonic() - wall_start
-            sim.stop()
-            autopilot.stop()
+            sim_code = self._sim.stop()
+            self._autopilot.stop()
             endpoint.close()
-        if self.failure is None and sim.returncode not in (0, None):
-            self.failure = f"simulator exited {sim.returncode}: {sim.tail(1)}"
-        return self._score(truth_path, log_dir, wall_time, autopilot)
+        if self.failure is None and sim_code not in (0, -signal.SIGINT):
+            self.failure = f"simulator exited {sim_code}: {self._sim.tail(1)}"
+        return self._score(truth_path, log_dir, wall_time)
 
-    async def _fly(self, gs: GroundStation, sim: Process, autopilot: Process) -> None:
-        phase = "connect"
-        last_request = -math.inf
-        next_heartbeat_usec = 0
-        wall_deadline = time.monotonic() + max(120.0, (self.scenario.duration_s or 300.0))
-        last_seq = self.nav_seqs[-1]
-        frame = LocalFrame(self.scenario.home.lat_deg, self.scenario.home.lon_deg)
-        while sim.returncode is None:
-            if autopilot.returncode is not None:
-                self.failure = f"autopilot exited {autopilot.returncode}: {autopilot.tail(1)}"
+    async def _fly(self) -> None:
+        plan = self.plan
+        if self.items:
+            await self._until(lambda: self._gs is not None and self._gs.heartbeat is not None,
+                              "no heartbeat from the autopilot")  # fmt: skip
+            await self._upload()
+        await self._wait_pause(1)
+        await self._engage()
+        steps = list(plan.guided)
+        while steps and steps[0].at_s <= plan.auto_start_s:
+            await self._guided(steps.pop(0))
+        self._resume()
+        for step in steps:
+            await self._wait_pause(self._pauses_seen + 1)
+            await self._guided(step)
+            self._resume()
+        if not self.items:
+            await self._until(lambda: False, None)  # to the scenario's end
+            return
+        last = self.nav_seqs[-1]
+        await self._until(lambda: last in self.observed.reached, None)
+        self.observed.complete_usec = self.observed.reached.get(last)
+        complete = self.observed.complete_usec
+        if plan.hold_after_s > 0 and complete is not None:
+            hold_until = complete + round(plan.hold_after_s * 1e6)
+            await self._until(lambda: self._gs is not None and self._gs.time_usec >= hold_until,
+                              None)  # fmt: skip
+
+    async def _upload(self) -> None:
+        gs = self._gs
+        assert gs is not None
+        count = mav.MAVLink_mission_count_message(1, 1, len(self.items), 0)
+
+        def accepted() -> bool:
+            return self.observed.mission_ack is not None
+
+        await self._request(count, accepted, "mission upload")
+        if self.observed.mission_ack != mav.MAV_MISSION_ACCEPTED:
+            raise RunFailed(f"mission refused (MISSION_ACK type {self.observed.mission_ack})")
+
+    async def _engage(self) -> None:
+        gs = self._gs
+        assert gs is not None
+        if not gs.armable:
+            raise RunFailed(
+                f"not armable at {self.plan.auto_start_s:g} s: "
+                f"{self.observed.statustext[-1] if self.observed.statustext else 'no reason'}"
+            )
+        arm = command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        await self._command(arm, "arm")
+        mode = AUTO if self.items else GUIDED
+        await self._command(
+            command_long(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode),
+            f"mode {mode}",
+        )
+        self.observed.engaged_usec = gs.time_usec
+
+    async def _guided(self, step: GuidedStep) -> None:
+        gs = self._gs
+        assert gs is not None
+        if gs.mode != GUIDED:
+            await self._command(
+                command_long(
+                    mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED
+                ),
+                "mode GUIDED",
+            )
+        gs.send(heading_target(math.radians(step.heading_deg), step.speed_mps))
+        # The autopilot handles one link in order: the ACK of this request proves the
+        # heading target before it was taken, before the world moves on.
+        await self._command(
+            command_long(CONFIRM, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION), "heading target"
+        )
+
+    async def _command(self, msg: MAVLinkMessage, what: str) -> None:
+        self.observed.acks.pop(msg.command, None)
+
+        def answered() -> bool:
+            return msg.command in self.observed.acks
+
+        await self._request(msg, answered, what)
+        result = self.observed.acks[msg.command]
+        if result != mav.MAV_RESULT_ACCEPTED:
+            reason = self.observed.statustext[-1] if self.observed.statustext else ""
+            raise RunFailed(f"{what} refused (result {result}): {reason}")
+
+    async def _request(self, msg: MAVLinkMessage, done: Any, what: str) -> None:
+        """Send `msg` until `done()`, repeating it after REQUEST_RETRY_S of silence."""
+        gs = self._gs
+        assert gs is not None
+        deadline = time.monotonic() + STEP_TIMEOUT_S
+        while not done():
+            gs.send(msg)
+            retry_at = time.monotonic() + REQUEST_RETRY_S
+            while not done() and time.monotonic() < retry_at:
+                await self._pump(0.05)
+            if time.monotonic() > deadline:
+                raise RunFailed(f"{what}: no answer in {STEP_TIMEOUT_S:g} s")
+
+    async def _wait_pause(self, count: int) -> None:
+        await self._until(lambda: self._pauses_seen >= count, "the simulator did not pause")
+
+    def _resume(self) -> None:
+        assert self._sim is not None
+        self._sim.popen.send_signal(signal.SIGUSR1)
+
+    async def _until(self, condition: Any, timeout_reason: str | None) -> None:
+        """Receive until `condition()`; the simulator ending first ends the wait.
+
+        With a `timeout_reason`, waiting longer than STEP_TIMEOUT_S fails the run.
+        """
+        deadline = time.monotonic() + STEP_TIMEOUT_S
+        assert self._sim is not None and self._autopilot is not None
+        while not condition():
+            if self._sim.returncode is not None:
+                if timeout_reason is not None:
+                    raise RunFailed(f"{timeout_reason}: {self._sim.tail(1)}")
                 return
-            if time.monotonic() > wall_deadline:
-                self.failure = "the run took longer than its wall-clock limit"
-                return
-            for msg in await gs.receive(0.2):
-                self._observe(gs, msg, frame)
-                kind = msg.get_type()
-                if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and phase == "upload":
-                    if 0 <= msg.seq < len(self.items):
-                        gs.send(self.items[msg.seq])
-                elif kind == "MISSION_ACK" and phase == "upload":
-                    if msg.type != mav.MAV_MISSION_ACCEPTED:
-                        self.failure = f"mission refused (MISSION_ACK type {msg.type})"
-                        return
-                    phase, last_request = "arm", -math.inf
-            now_usec = gs.time_usec
-            if now_usec >= next_heartbeat_usec:
-                if not self._gcs_link_down(now_usec):
-                    gs.send(GCS_HEARTBEAT)
-                next_heartbeat_usec = now_usec + 1_000_000
-            wall = time.monotonic()
-            retry = wall - last_request > REQUEST_RETRY_S
-            if phase == "connect" and gs.heartbeat is not None:
-                phase = "upload"
-            if phase == "upload" and retry:
-                gs.send(
-                    mav.MAVLink_mission_count_message(
-                        VEHICLE_SYSID, 1, len(self.items), mav.MAV_MISSION_TYPE_MISSION
-                    )
+            if self._autopilot.returncode is not None:
+                raise RunFailed(
+                    f"autopilot exited {self._autopilot.returncode}: {self._autopilot.tail(1)}"
                 )
-                last_request = wall
-            elif phase == "arm":
-                if gs.armed:
-                    phase, last_request = "auto", -math.inf
-                elif gs.armable and retry:
-                    gs.send(_command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1))
-                    last_request = wall
-            elif phase == "auto":
-                if gs.mode == AUTO:
-                    self.observed.auto_start_usec = gs.time_usec
-                    phase = "running"
-                elif retry:
-                    gs.send(
-                        _command(
-                            mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, AUTO
-                        )
-                    )
-                    last_request = wall
-            elif phase == "running" and last_seq in self.observed.reached:
-                return
+            if timeout_reason is not None and time.monotonic() > deadline:
+                raise RunFailed(f"{timeout_reason} in {STEP_TIMEOUT_S:g} s")
+            await self._pump(0.1)
 
-    def _observe(self, gs: GroundStation, msg: MAVLinkMessage, frame: LocalFrame) -> None:
+    async def _pump(self, timeout_s: float) -> None:
+        """One receive: record what came, answer mission requests, send heartbeats."""
+        gs = self._gs
+        assert gs is not None
+        for msg in await gs.receive(timeout_s):
+            self._observe(msg)
+        self._poll_sim_log()
+        now = gs.time_usec
+        if now >= self._next_heartbeat_usec:
+            if not self._gcs_link_down(now):
+                gs.send(GCS_HEARTBEAT)
+            self._next_heartbeat_usec = now + 1_000_000
+
+    def _poll_sim_log(self) -> None:
+        assert self._sim is not None and self._sim.output_path is not None
+        try:
+            with self._sim.output_path.open("rb") as f:
+                f.seek(self._sim_log_offset)
+                text = f.read()
+        except FileNotFoundError:
+            return
+        self._sim_log_offset += len(text)
+        self._pauses_seen += text.count(b"sitl: paused at")
+
+    def _gcs_link_down(self, time_usec: int) -> bool:
+        t = time_usec * 1e-6
+        return any(f.start_s <= t < f.start_s + f.duration_s for f in self.link_faults)
+
+    def _observe(self, msg: MAVLinkMessage) -> None:
+        gs = self._gs
+        assert gs is not None
         kind = msg.get_type()
         obs = self.observed
         if kind == "GLOBAL_POSITION_INT" and msg.lat != 0:
-            n, e, _ = frame.to_ned(msg.lat * 1e-7, msg.lon * 1e-7)
+            n, e, _ = self.frame.to_ned(msg.lat * 1e-7, msg.lon * 1e-7)
             obs.positions.append((msg.time_boot_ms * 1000, n, e))
         elif kind == "ATTITUDE":
             obs.attitudes.append((msg.time_boot_ms * 1000, float(msg.yaw)))
         elif kind == "GPS_RAW_INT" and msg.fix_type >= 3:
-            n, e, _ = frame.to_ned(msg.lat * 1e-7, msg.lon * 1e-7)
+            n, e, _ = self.frame.to_ned(msg.lat * 1e-7, msg.lon * 1e-7)
             obs.gps.append((int(msg.time_usec), n, e))
         elif kind == "MISSION_ITEM_REACHED":
             obs.reached.setdefault(int(msg.seq), gs.time_usec)
         elif kind == "STATUSTEXT":
             obs.statustext.append(msg.text)
+        elif kind == "COMMAND_ACK":
+            obs.acks[int(msg.command)] = int(msg.result)
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            if 0 <= msg.seq < len(self.items):
+                gs.send(self.items[msg.seq])
+        elif kind == "MISSION_ACK" and msg.mission_type == mav.MAV_MISSION_TYPE_MISSION:
+            obs.mission_ack = int(msg.type)
 
-    def _score(
-        self, truth_path: Path, log_dir: Path, wall_time: float, autopilot: Process
-    ) -> dict[str, Any]:
+    # --- scoring -------------------------------------------------------------------------------
+
+    def _score(self, truth_path: Path, log_dir: Path, wall_time: float) -> dict[str, Any]:
         obs = self.observed
         summary_path = log_dir / "summary.json"
         summary: dict[str, Any] = {}
@@ -348,56 +334,95 @@ class Runner:
         result: dict[str, Any] = {
             "waypoints_total": len(self.nav_seqs),
             "waypoints_reached": len(reached),
-            "mission_complete": len(reached) == len(self.nav_seqs),
+            "mission_complete": bool(self.nav_seqs) and len(reached) == len(self.nav_seqs),
         }
-        xt_rms = xt_max = pos_rms = hdg_rms = gps_rms = math.nan
+        metrics: dict[str, Any] = {}
         sim_time = 0.0
+        truth: Truth | None = None
         if truth_path.exists() and truth_path.stat().st_size > 0:
             truth = read_truth(truth_path)
-            sim_time = float(truth.time_usec[-1]) * 1e-6 if truth.time_usec.size else 0.0
-            start = obs.auto_start_usec
-            if start is not None:
-                end = int(truth.time_usec[-1])
-                legs = self._legs(truth, start, end)
-                xt_rms, xt_max, _ = cross_track_stats(truth, legs)
-                pos_rms, _ = position_rms(truth, [p for p in obs.positions if p[0] >= start])
-                hdg_rms, _ = heading_rms_deg(truth, [a for a in obs.attitudes if a[0] >= start])
-                gps_rms, _ = position_rms(truth, [g for g in obs.gps if g[0] >= start])
+            if truth.time_usec.size:
+                sim_time = float(truth.time_usec[-1]) * 1e-6
+        if truth is not None and truth.time_usec.size and obs.engaged_usec is not None:
+            metrics = self._metrics(truth, obs.engaged_usec)
         result |= {
-            "cross_track_rms_m": _round(xt_rms),
-            "cross_track_max_m": _round(xt_max),
+            "cross_track_rms_m": metrics.get("cross_track_rms_m"),
+            "cross_track_max_m": metrics.get("cross_track_max_m"),
             "sim_time_s": round(sim_time, 3),
             "wall_time_s": round(wall_time, 3),
             "realtime_factor": round(sim_time / wall_time, 1) if wall_time > 0 else None,
-            "estimator_position_rms_m": _round(pos_rms),
-            "estimator_heading_rms_deg": _round(hdg_rms),
-            "gps_position_rms_m": _round(gps_rms),
+            "estimator_position_rms_m": metrics.get("estimator_position_rms_m"),
+            "estimator_heading_rms_deg": metrics.get("estimator_heading_rms_deg"),
             "control_overruns": summary.get("control_overruns"),
             "tlog": summary.get("tlog"),
-            "truth_csv": str(truth_path),
-            "reached_at_s": {str(s): round(t * 1e-6, 2) for s, t in sorted(obs.reached.items())},
         }
+        result |= {k: v for k, v in metrics.items() if k not in result}
+        result["reached_at_s"] = {
+            str(s): round(t * 1e-6, 3) for s, t in sorted(obs.reached.items())
+        }
+        result["truth_csv"] = str(truth_path)
         if self.failure is not None:
             result["failure"] = self.failure
         return result
 
-    def _legs(self, truth: Any, start_usec: int, end_usec: int) -> list[LegSpan]:
+    def _metrics(self, truth: Truth, start: int) -> dict[str, Any]:
+        obs = self.observed
+        end = int(truth.time_usec[-1])
+        positions = [p for p in obs.positions if p[0] >= start]
+        out: dict[str, Any] = {}
+        if self.nav_seqs:
+            legs_end = obs.complete_usec if obs.complete_usec is not None else end
+            xt_rms, xt_max, _ = cross_track_stats(truth, self._legs(truth, start, legs_end))
+            out["cross_track_rms_m"], out["cross_track_max_m"] = _round(xt_rms), _round(xt_max)
+        pos_rms, _ = position_rms(truth, positions)
+        hdg_rms, _ = heading_rms_deg(truth, [a for a in obs.attitudes if a[0] >= start])
+        gps_rms, _ = position_rms(truth, [g for g in obs.gps if g[0] >= start])
+        errors = position_errors(truth, positions)
+        out |= {
+            "estimator_position_rms_m": _round(pos_rms),
+            "estimator_heading_rms_deg": _round(hdg_rms),
+            "estimator_position_max_m": _round(max(errors)) if errors else None,
+            "gps_position_rms_m": _round(gps_rms),
+        }
+        if self.plan.guided:
+            out["heading_steps"] = self._heading_steps(truth, end)
+        if self.plan.hold_after_s > 0 and obs.complete_usec is not None and self.plan.waypoints:
+            goal = self.plan.waypoints[-1]
+            max_d, rms_d, seconds = station_keeping(
+                truth,
+                (goal.north_m, goal.east_m),
+                obs.complete_usec,
+                obs.complete_usec + round(self.plan.hold_after_s * 1e6),
+            )
+            out["loiter_max_distance_m"] = _round(max_d)
+            out["loiter_rms_distance_m"] = _round(rms_d)
+            out["loiter_observed_s"] = round(seconds, 3)
+        return out
+
+    def _heading_steps(self, truth: Truth, end: int) -> list[dict[str, Any]]:
+        steps = self.plan.guided
+        out = []
+        for i, step in enumerate(steps):
+            t0 = round(step.at_s * 1e6)
+            t1 = round(steps[i + 1].at_s * 1e6) if i + 1 < len(steps) else end
+            response = heading_step_response(truth, math.radians(step.heading_deg), t0, t1)
+            entry: dict[str, Any] = {"at_s": step.at_s, "heading_deg": step.heading_deg}
+            out.append(entry | response)
+        return out
+
+    def _legs(self, truth: Truth, start_usec: int, end_usec: int) -> list[LegSpan]:
         """Each leg from the previous waypoint (or where AUTO began) to the next, in its span."""
-        n0, e0, _ = truth.at([float(start_usec)])
+        n0, e0, _ = truth.at(np.array([float(start_usec)]))
         previous = (float(n0[0]), float(e0[0]))
         t0 = start_usec
         legs = []
-        for seq, wp in zip(self.nav_seqs, self.waypoints, strict=True):
+        for seq, wp in zip(self.nav_seqs, self.plan.waypoints, strict=True):
             t1 = self.observed.reached.get(seq, end_usec)
             legs.append(LegSpan(previous, (wp.north_m, wp.east_m), t0, t1))
             if seq not in self.observed.reached:
                 break
             previous, t0 = (wp.north_m, wp.east_m), t1
         return legs
-
-
-def _command(command: int, p1: float = 0.0, p2: float = 0.0) -> MAVLinkMessage:
-    return mav.MAVLink_command_long_message(VEHICLE_SYSID, 1, command, 0, p1, p2, 0, 0, 0, 0, 0)
 
 
 def _round(x: float) -> float | None:
@@ -414,11 +439,12 @@ def plot_run(result: dict[str, Any], waypoints: Sequence[Waypoint], path: Path) 
     truth = read_truth(result["truth_csv"])
     fig, ax = plt.subplots(figsize=(7, 7))
     ax.plot(truth.east_m, truth.north_m, "-", label="true track")
-    east = [0.0] + [w.east_m for w in waypoints]
-    north = [0.0] + [w.north_m for w in waypoints]
-    ax.plot(east, north, "k--o", label="mission")
-    for i, w in enumerate(waypoints, start=1):
-        ax.annotate(str(i), (w.east_m, w.north_m), textcoords="offset points", xytext=(6, 6))
+    if waypoints:
+        east = [0.0] + [w.east_m for w in waypoints]
+        north = [0.0] + [w.north_m for w in waypoints]
+        ax.plot(east, north, "k--o", label="mission")
+        for i, w in enumerate(waypoints, start=1):
+            ax.annotate(str(i), (w.east_m, w.north_m), textcoords="offset points", xytext=(6, 6))
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
     ax.set_aspect("equal")
@@ -461,12 +487,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     path = Path(args.scenario)
     try:
         scenario = load_scenario(path)
-        waypoints = load_mission(path)
+        plan = load_plan(path)
     except ConfigError as exc:
         fail(PROG, str(exc))
     work_dir = Path(args.work_dir) if args.work_dir else Path(tempfile.mkdtemp(prefix="jetpilot-"))
-    work_dir.mkdir(parents=True, exist_ok=True)
-    runner = Runner(path, scenario, waypoints, work_dir, args.param)
+    try:
+        work_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        fail(PROG, f"--work-dir {work_dir}: {exc.strerror}")
+    runner = Runner(path, scenario, plan, work_dir, args.param)
     try:
         result = asyncio.run(runner.run())
     except LinkError as exc:
@@ -474,7 +503,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 130
     if args.plot:
-        plot_run(result, waypoints, Path(args.plot))
+        plot_run(result, plan.waypoints, Path(args.plot))
         result["plot"] = args.plot
     if args.json:
         print(json.dumps(result))

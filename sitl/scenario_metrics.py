@@ -100,3 +100,58 @@ def heading_rms_deg(truth: Truth, samples: Sequence[tuple[int, float]]) -> tuple
     _, _, yaw = truth.at(t)
     error = np.remainder(yaw_est - yaw + math.pi, 2.0 * math.pi) - math.pi
     return float(np.degrees(np.sqrt(np.mean(error**2)))), int(t.size)
+
+
+def position_errors(truth: Truth, samples: Sequence[tuple[int, float, float]]) -> list[float]:
+    """The horizontal error of each (time_usec, north_m, east_m) sample."""
+    if not samples:
+        return []
+    t, north, east = (np.asarray(column, dtype=float) for column in zip(*samples, strict=True))
+    n, e, _ = truth.at(t)
+    return [float(x) for x in np.hypot(north - n, east - e)]
+
+
+def heading_step_response(
+    truth: Truth, target_rad: float, t0_usec: int, t1_usec: int, band_deg: float = 3.0
+) -> dict[str, float | None]:
+    """Overshoot and settling of the true heading after a step to `target_rad` at t0.
+
+    Overshoot is how far the heading went past the target, in the direction of
+    the step, as a fraction of the step; settling is the last time it was
+    outside +-band_deg of the target.
+    """
+    mask = (truth.time_usec >= t0_usec) & (truth.time_usec <= t1_usec)
+    if not mask.any():
+        return {"step_deg": None, "overshoot": None, "settle_s": None, "final_error_deg": None}
+    t = truth.time_usec[mask]
+    yaw = np.unwrap(truth.yaw_rad[mask])
+    error = np.remainder(yaw - target_rad + math.pi, 2.0 * math.pi) - math.pi
+    step = -float(error[0])  # from the heading at t0 to the target
+    if abs(step) < 1e-6:
+        return {
+            "step_deg": 0.0,
+            "overshoot": 0.0,
+            "settle_s": 0.0,
+            "final_error_deg": float(np.degrees(error[-1])),
+        }
+    past = error * math.copysign(1.0, step)  # > 0 beyond the target in the step's direction
+    outside = np.nonzero(np.abs(error) > math.radians(band_deg))[0]
+    settle = (t[outside[-1]] - t0_usec) * 1e-6 if outside.size else 0.0
+    return {
+        "step_deg": round(math.degrees(step), 3),
+        "overshoot": round(max(0.0, float(np.max(past))) / abs(step), 4),
+        "settle_s": round(float(settle), 3),
+        "final_error_deg": round(float(np.degrees(error[-1])), 3),
+    }
+
+
+def station_keeping(
+    truth: Truth, goal: tuple[float, float], t0_usec: int, t1_usec: int
+) -> tuple[float, float, float]:
+    """Largest and RMS distance from `goal` between t0 and t1, and the seconds observed."""
+    mask = (truth.time_usec >= t0_usec) & (truth.time_usec <= t1_usec)
+    if not mask.any():
+        return math.nan, math.nan, 0.0
+    d = np.hypot(truth.north_m[mask] - goal[0], truth.east_m[mask] - goal[1])
+    seconds = (truth.time_usec[mask][-1] - truth.time_usec[mask][0]) * 1e-6
+    return float(np.max(d)), float(np.sqrt(np.mean(d**2))), float(seconds)

@@ -1,0 +1,163 @@
+"""Acceptance in SITL: the real simulator and autopilot, two processes over UDP.
+
+Each scenario runs once per session through the command a user types,
+`python -m sitl.scenario FILE --json`, and the tests read its JSON, its truth
+CSV and its tlog. The thresholds are the issue's.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from pymavlink import mavutil
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "configs" / "scenarios"
+CONTRACT_KEYS = {
+    "waypoints_total": int,
+    "waypoints_reached": int,
+    "mission_complete": bool,
+    "cross_track_rms_m": float,
+    "cross_track_max_m": float,
+    "sim_time_s": float,
+    "wall_time_s": float,
+    "realtime_factor": float,
+    "estimator_position_rms_m": float,
+    "estimator_heading_rms_deg": float,
+    "control_overruns": int,
+    "tlog": str,
+}
+WALL_CLOCK_KEYS = {"wall_time_s", "realtime_factor", "tlog", "truth_csv"}
+
+
+def run_scenario(name: str, work_dir: Path) -> dict[str, Any]:
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sitl.scenario",
+            str(SCENARIOS / f"{name}.toml"),
+            "--json",
+            "--work-dir",
+            str(work_dir),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 0, f"{name}: {proc.stdout[-500:]} {proc.stderr[-2000:]}"
+    result: dict[str, Any] = json.loads(proc.stdout)
+    return result
+
+
+def statustexts(tlog: str) -> list[str]:
+    log = mavutil.mavlink_connection(tlog, dialect="ardupilotmega")
+    texts = []
+    while (msg := log.recv_match(type="STATUSTEXT")) is not None:
+        texts.append(msg.text)
+    return texts
+
+
+@pytest.fixture(scope="module")
+def square(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return run_scenario("square", tmp_path_factory.mktemp("square"))
+
+
+@pytest.fixture(scope="module")
+def square_again(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return run_scenario("square", tmp_path_factory.mktemp("square_again"))
+
+
+def test_json_has_the_contract_keys(square: dict[str, Any]) -> None:
+    for key, kind in CONTRACT_KEYS.items():
+        assert key in square, key
+        assert isinstance(square[key], kind) or (kind is float and isinstance(square[key], int)), (
+            key,
+            square[key],
+        )
+    assert Path(square["tlog"]).stat().st_size > 0
+
+
+def test_square_in_a_cross_current_reaches_every_waypoint(square: dict[str, Any]) -> None:
+    assert square["waypoints_total"] == 4
+    assert square["waypoints_reached"] == 4
+    assert square["mission_complete"] is True
+    assert square["cross_track_rms_m"] < 1.5
+    assert square["control_overruns"] == 0
+
+
+def test_estimator_beats_raw_gps_and_holds_heading(square: dict[str, Any]) -> None:
+    assert square["estimator_position_rms_m"] < square["gps_position_rms_m"]
+    assert square["estimator_heading_rms_deg"] < 3.0
+
+
+def test_same_scenario_and_seed_give_identical_results(
+    square: dict[str, Any], square_again: dict[str, Any]
+) -> None:
+    truth_a = Path(square["truth_csv"]).read_bytes()
+    truth_b = Path(square_again["truth_csv"]).read_bytes()
+    assert truth_a == truth_b, "the simulator's truth differs between two runs of one scenario"
+    same = {k: v for k, v in square.items() if k not in WALL_CLOCK_KEYS}
+    again = {k: v for k, v in square_again.items() if k not in WALL_CLOCK_KEYS}
+    assert same == again
+
+
+def test_heading_step_of_90_degrees_overshoots_less_than_10_percent(
+    tmp_path: Path,
+) -> None:
+    result = run_scenario("heading_step", tmp_path)
+    step = result["heading_steps"][-1]
+    assert step["step_deg"] == pytest.approx(90.0, abs=3.0)
+    assert step["overshoot"] < 0.10
+    assert abs(step["final_error_deg"]) < 3.0
+    assert step["settle_s"] < 15.0
+
+
+def test_loiter_stays_within_3_m_for_60_s_in_current(tmp_path: Path) -> None:
+    result = run_scenario("loiter", tmp_path)
+    assert result["mission_complete"] is True
+    assert result["loiter_observed_s"] >= 59.9
+    assert result["loiter_max_distance_m"] < 3.0
+
+
+def test_gps_outage_mid_leg_dead_reckons_and_completes(tmp_path: Path) -> None:
+    result = run_scenario("gps_outage", tmp_path)
+    assert result["mission_complete"] is True
+    assert result["waypoints_reached"] == result["waypoints_total"] == 2
+    assert result["estimator_position_max_m"] < 5.0
+    texts = statustexts(result["tlog"])
+    assert any("GPS silent" in t and "dead reckoning" in t for t in texts), texts
+    assert any("GPS fix back" in t for t in texts), texts
+    assert not any("HOLD" in t for t in texts), texts
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("seed = 1\n", "needs [[mission]] waypoints or [[guided]] steps"),
+        ("[[mission]]\nnorth_m = 'x'\neast_m = 0\n", "mission[0].north_m: must be a number"),
+        ("bogus = 1\n[[mission]]\nnorth_m = 1\neast_m = 0\n", "bogus: unknown key"),
+        ("[[mission]]\nnorth_m = 1\n", "mission[0].east_m: missing"),
+    ],
+)
+def test_bad_scenario_file_is_one_line_and_exit_2(
+    tmp_path: Path, content: str, message: str
+) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(content)
+    proc = subprocess.run(
+        [sys.executable, "-m", "sitl.scenario", str(path), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], proc.stderr
