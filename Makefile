@@ -14,14 +14,17 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test,lint]'
 	@touch $(STAMP)
 
+# The simulator and the autopilot in real time; ground station on UDP 14550. Ctrl-C stops.
 run: $(STAMP)
-	$(BIN)/python -m autopilot.testbed
+	$(BIN)/python -m sitl.run
 
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
+# One mission, sped up and headless: a summary, a tlog and a plot in runs/demo/.
 demo: $(STAMP)
-	$(BIN)/python -m autopilot.testbed --plot testbed.png --csv testbed.csv
+	$(BIN)/python -m sitl.scenario configs/scenarios/square.toml --work-dir runs/demo --plot runs/demo/square.png
+	$(BIN)/python -m autopilot.testbed --plot runs/demo/testbed.png --csv runs/demo/testbed.csv
 
 lint: $(STAMP)
 	$(BIN)/ruff check autopilot sitl drivers tests bench
@@ -29,6 +32,8 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/pid.py
+	$(BIN)/python bench/sitl.py
+	$(BIN)/python bench/loop.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

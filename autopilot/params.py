@@ -10,7 +10,7 @@ parameters are marked so a set to 2.5 is refused rather than rounded.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 
@@ -241,3 +241,38 @@ def markdown_table(specs: Iterable[ParamSpec] = PARAMETERS) -> str:
             f"| `{s.name}` | {s.default:g} | {s.lo:g} .. {s.hi:g} | {s.unit} | {s.description} |"
         )
     return "\n".join(rows)
+
+
+README_BEGIN = "<!-- parameters:begin (python -m autopilot.params --markdown) -->"
+README_END = "<!-- parameters:end -->"
+
+
+def update_readme(path: str) -> None:
+    """Replace the table between the README's markers with the generated one."""
+    from pathlib import Path
+
+    readme = Path(path)
+    text = readme.read_text(encoding="utf-8")
+    begin, end = text.index(README_BEGIN) + len(README_BEGIN), text.index(README_END)
+    readme.write_text(f"{text[:begin]}\n{markdown_table()}\n{text[end:]}", encoding="utf-8")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m autopilot.params --markdown`: the README's parameter table."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m autopilot.params", description=main.__doc__)
+    parser.add_argument("--markdown", action="store_true", help="print the table as Markdown")
+    parser.add_argument(
+        "--update-readme", metavar="README.md", help="rewrite the table in this README"
+    )
+    args = parser.parse_args(argv)
+    if args.update_readme:
+        update_readme(args.update_readme)
+    else:
+        print(markdown_table())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
