@@ -76,6 +76,7 @@ class Autopilot:
         self._wall = MonotonicClock()
         self._free_run_from_usec = 0
         self._sim_offset_usec = 0
+        self._state_changed = True  # the vehicle changed since the last GCS tick
         params.observe(self._on_param)
 
     def _on_param(self, name: str, value: float) -> None:
@@ -168,7 +169,9 @@ class Autopilot:
         command = self.vehicle.command
         reply = ActuatorCommand(last_sensor, command.throttle, command.nozzle, command.bucket)
         link.send_packet(encode_actuators(self.sim_encoder, reply))
-        self._gcs_tick()
+        self._flush_vehicle_messages()
+        if self._state_changed or self._now_s() >= self.gcs.quiet_until():
+            self._gcs_tick()
 
     def _feed(self, frame: HilFrame) -> None:
         """Samples in time order: each HIL_SENSOR's IMU and magnetometer, then GPS and RPM."""
@@ -206,6 +209,7 @@ class Autopilot:
         started = time.perf_counter()
         self.vehicle.tick(time_usec, self._last_overran)
         events = self.vehicle.take_events()
+        self._state_changed |= self.vehicle.take_changed() or bool(events)
         for event in events:
             if type(event).__name__ == "WaypointReached":
                 self.gcs.mission_item_reached(int(getattr(event, "seq", 0)))
@@ -263,13 +267,19 @@ class Autopilot:
                     self.vehicle.failsafes.note_gcs_heartbeat(self.clock.now_usec())
                 for reply in self.gcs.on_message(index, msg, now):
                     link.send(reply)
-            self._flush_vehicle_messages()
+            if self.vehicle.take_changed():
+                # Mode or arming changed by this request: the heartbeat goes out now,
+                # even while the simulator holds still.
+                self._gcs_tick()
+            else:
+                self._flush_vehicle_messages()
 
     def _flush_vehicle_messages(self) -> None:
         for message in self.vehicle.drain_messages():
             self.gcs.say(message.severity, message.text)
 
     def _gcs_tick(self) -> None:
+        self._state_changed = False
         self._flush_vehicle_messages()
         for index, messages in self.gcs.tick(self._now_s()).items():
             link = self.gcs_links[index]

@@ -222,6 +222,10 @@ class MissionProtocol:
             return Reply(reason=f"mission upload cancelled by the ground station ({msg.type})")
         return Reply()
 
+    def next_deadline(self) -> float:
+        """When `tick` next has something to do (inf when no upload is waiting)."""
+        return math.inf if self._upload is None else self._upload.deadline
+
     def tick(self, now: float) -> tuple[int, Reply] | None:
         """Re-request a missing item whose request timed out; give up after the retries."""
         upload = self._upload

@@ -10,6 +10,7 @@ MISSION_ITEM_REACHED go to every link. Incoming messages need their header
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, TypeAlias
 
@@ -147,6 +148,18 @@ class GcsServer:
 
     def mission_item_reached(self, seq: int) -> None:
         self._broadcast.append(mav.MAVLink_mission_item_reached_message(seq))
+
+    def quiet_until(self) -> float:
+        """Until when `tick` would return nothing, if the vehicle's state does not change.
+
+        The shell may skip ticks before this time, unless the vehicle's mode,
+        arming, status or current mission item changed (a heartbeat or
+        MISSION_CURRENT is then due at once): building a snapshot for nothing is
+        the dearest part of a tick.
+        """
+        if self._broadcast or self._changed_params:
+            return -math.inf
+        return min(self._telemetry.next_due(), self._mission.next_deadline())
 
     def tick(self, now: float) -> dict[int, list[Message]]:
         """Everything due at `now`, per link: telemetry, re-requests and broadcasts."""

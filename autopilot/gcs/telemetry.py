@@ -10,6 +10,7 @@ ever going backwards.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -106,6 +107,11 @@ class StreamSchedule:
         """Make a message due at `now` (heartbeat after a mode change); its rate resumes here."""
         self._next[msg_id] = now
 
+    def next_due(self) -> float:
+        """When the next enabled message falls due (inf when none is enabled)."""
+        times = [t for msg_id, t in self._next.items() if self._interval[msg_id] is not None]
+        return min(times, default=math.inf) - _SLACK_S
+
     def due(self, now: float) -> list[int]:
         """The ids of the messages due at `now`, each at most once, advancing their deadlines."""
         ready = []
@@ -150,6 +156,10 @@ class Telemetry:
         """One streamed message now, or None when it has nothing true to say (home unset)."""
         builder = BUILDERS.get(msg_id)
         return None if builder is None else builder(snapshot, self.boot_ms(snapshot))
+
+    def next_due(self) -> float:
+        """When the next message of any link falls due."""
+        return min((s.next_due() for s in self._schedules.values()), default=math.inf)
 
     def due(self, now: float, snapshot: VehicleSnapshot) -> dict[int, list[mav.MAVLink_message]]:
         built: dict[int, mav.MAVLink_message | None] = {}
