@@ -137,6 +137,16 @@ def test_gps_outage_mid_leg_dead_reckons_and_completes(tmp_path: Path) -> None:
     assert not any("HOLD" in t for t in texts), texts
 
 
+def test_gcs_loss_with_fs_action_rtl_brings_the_boat_home(tmp_path: Path) -> None:
+    result = run_scenario("gcs_loss", tmp_path)
+    assert result["waypoints_reached"] == 0  # the leg was cut short
+    texts = statustexts(result["tlog"])
+    assert any(t.startswith("Failsafe: GCS lost") and "AUTO -> RTL" in t for t in texts), texts
+    last = Path(result["truth_csv"]).read_text().strip().splitlines()[-1].split(",")
+    north, east = float(last[1]), float(last[2])
+    assert (north**2 + east**2) ** 0.5 < 3.0, (north, east)
+
+
 @pytest.mark.parametrize(
     "content, message",
     [
