@@ -33,8 +33,9 @@ its `predict` 8 us (fresh 8x8 arrays and prior copies each call). Here:
   position and velocity as two each, which is exact for a diagonal R and
   linear measurements): S is a number, so no inverse, and the gain is the
   column P[:, j] / S.
-- The update is the textbook P = P - K S K^T, with K S K^T formed as
-  (P H^T)(P H^T)^T / S so that it is exactly symmetric.
+- The update is the textbook P = P - K S K^T, with K S K^T formed as v v^T,
+  v = P H^T / sqrt(S), so that it is exactly symmetric, and applied in place
+  by one BLAS rank-one update (scipy's `dger`) instead of three numpy passes.
 """
 
 from __future__ import annotations
@@ -42,11 +43,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg.blas import dger as _rank_one_update
 
 from autopilot.estimation.attitude import wrap_angle
 
 N, E, VN, VE, YAW, BG, BAX, BAY = range(8)
 DIM_X = 8
+# IMU samples whose covariance prediction may be done as one (a 30 ms simulator frame).
+COVARIANCE_BATCH_MAX = 3
+_Q_CACHE_SIZE = 16
+_ROW = DIM_X  # stride of a row in the flat view of P or F
+_STD_ENTRIES = np.array([N * _ROW + N, N * _ROW + E, E * _ROW + E,
+                         VN * _ROW + VN, VN * _ROW + VE, VE * _ROW + VE, YAW * _ROW + YAW])  # fmt: skip
 
 
 class NavFilter:
@@ -57,8 +65,9 @@ class NavFilter:
     valid) and symmetric.
     """
 
-    __slots__ = ("P", "_F", "_FP", "_FT", "_KSKt", "_PHt", "_PHt_col", "_PHt_row", "_P_cols",
-                 "_Q", "_dt", "_f", "_qa", "_qba", "_qbg", "_qg", "x")  # fmt: skip
+    __slots__ = ("P", "_F", "_FP", "_FT", "_PT", "_P_cols", "_f", "_p", "_pending_c",
+                 "_pending_dt", "_pending_dve", "_pending_dvn", "_pending_s", "_pending_steps",
+                 "_q_by_dt", "_qa", "_qba", "_qbg", "_qg", "_v", "x")  # fmt: skip
 
     def __init__(
         self,
@@ -84,34 +93,42 @@ class NavFilter:
         self._f = self._F.reshape(-1)  # a flat view: one index per entry set
         self._FT = self._F.T
         self._FP = np.empty((DIM_X, DIM_X))  # scratch for F P
-        self._Q = np.zeros((DIM_X, DIM_X))
-        self._dt = math.nan  # the step F's constant entries and Q were filled for
+        self._q_by_dt: dict[float, np.ndarray] = {}
+        self._clear_pending()
         # Views made once: creating a numpy view costs as much as the arithmetic on it.
         self._P_cols = [self.P[:, j] for j in range(DIM_X)]
-        self._PHt = np.empty(DIM_X)  # scratch for P H^T of a scalar update
-        self._PHt_col = self._PHt.reshape(DIM_X, 1)
-        self._PHt_row = self._PHt.reshape(1, DIM_X)
-        self._KSKt = np.empty((DIM_X, DIM_X))
+        self._p = self.P.reshape(-1)  # flat view: one index per entry read
+        self._PT = self.P.T  # Fortran-ordered view, for BLAS to update P in place
+        if not (self._PT.flags.f_contiguous and np.shares_memory(self._p, self.P)):
+            raise RuntimeError("P must be one C-contiguous array for the in-place updates")
+        self._v = np.empty(DIM_X)  # scratch for P H^T / sqrt(S) of a scalar update
 
     # --- views -------------------------------------------------------------------------------
 
-    def position_variance_max(self) -> float:
-        p = self.P
-        return _largest_eigenvalue(p[N, N], p[N, E], p[E, E])
+    def stds(self) -> tuple[float, float, float]:
+        """(position, velocity, yaw) standard deviations: sqrt of the larger eigenvalue of
+        the horizontal position and velocity covariances, and of the yaw variance.
 
-    def velocity_variance_max(self) -> float:
-        p = self.P
-        return _largest_eigenvalue(p[VN, VN], p[VN, VE], p[VE, VE])
+        From P as of its last propagation, which may lag the state by up to
+        COVARIANCE_BATCH_MAX - 1 IMU samples: reading must not change the batching.
+        """
+        nn, ne, ee, vn, vne, ve, yy = self._p[_STD_ENTRIES].tolist()  # floats: cheap math
+        return (
+            math.sqrt(_largest_eigenvalue(nn, ne, ee)),
+            math.sqrt(_largest_eigenvalue(vn, vne, ve)),
+            math.sqrt(yy),
+        )
 
     # --- prediction --------------------------------------------------------------------------
 
-    def _set_step(self, dt: float) -> None:
-        """Fill Q and the entries of F that depend on dt alone; IMU steps rarely change."""
-        self._dt = dt
-        f = self._f
-        f[N * DIM_X + VN] = f[E * DIM_X + VE] = dt
-        f[YAW * DIM_X + BG] = -dt
-        q = self._Q
+    def _q(self, dt: float) -> np.ndarray:
+        """Q for a step of `dt` seconds; the steps repeat, so each is built once."""
+        q = self._q_by_dt.get(dt)
+        if q is not None:
+            return q
+        if len(self._q_by_dt) >= _Q_CACHE_SIZE:
+            self._q_by_dt.clear()
+        q = np.zeros((DIM_X, DIM_X))
         qa = self._qa
         # Integrated white acceleration noise: the exact discrete position/velocity block.
         pp, pv, vv = qa * dt**3 / 3.0, qa * dt**2 / 2.0, qa * dt
@@ -121,9 +138,14 @@ class NavFilter:
         q[YAW, YAW] = self._qg * dt
         q[BG, BG] = self._qbg * dt
         q[BAX, BAX] = q[BAY, BAY] = self._qba * dt
+        self._q_by_dt[dt] = q
+        return q
 
     def predict(self, accel_fwd: float, accel_right: float, yaw_rate: float, dt: float) -> None:
-        """Propagate by `dt` seconds with the levelled acceleration and the Euler yaw rate."""
+        """Propagate by `dt` seconds with the levelled acceleration and the Euler yaw rate.
+
+        The state moves now; the covariance's prediction is batched (see `_propagate_p`).
+        """
         x = self.x
         yaw = x[YAW]
         c, s = math.cos(yaw), math.sin(yaw)
@@ -131,62 +153,100 @@ class NavFilter:
         ar = accel_right - x[BAY]
         an = c * af - s * ar
         ae = s * af + c * ar
-        if dt != self._dt:
-            self._set_step(dt)
-        # F: Jacobian of the propagation at the prior state (identity but for these).
-        f = self._f
-        f[VN * DIM_X + YAW] = -ae * dt
-        f[VE * DIM_X + YAW] = an * dt
-        f[VN * DIM_X + BAX] = -c * dt
-        f[VN * DIM_X + BAY] = s * dt
-        f[VE * DIM_X + BAX] = -s * dt
-        f[VE * DIM_X + BAY] = -c * dt
-        # P = F P F^T + Q
-        np.dot(self._F, self.P, out=self._FP)
-        np.dot(self._FP, self._FT, out=self.P)
-        np.add(self.P, self._Q, out=self.P)
+        # What the Jacobian needs, summed over the batch.
+        self._pending_dt += dt
+        self._pending_dvn += an * dt
+        self._pending_dve += ae * dt
+        self._pending_c += c * dt
+        self._pending_s += s * dt
+        self._pending_steps += 1
         # x = f(x, u)
         x[N] += (x[VN] + 0.5 * an * dt) * dt
         x[E] += (x[VE] + 0.5 * ae * dt) * dt
         x[VN] += an * dt
         x[VE] += ae * dt
         x[YAW] = wrap_angle(yaw + (yaw_rate - x[BG]) * dt)
+        if self._pending_steps >= COVARIANCE_BATCH_MAX:
+            self._propagate_p()
+
+    def _propagate_p(self) -> None:
+        """P = F P F^T + Q over the IMU steps since P was last brought up to date (at least 1).
+
+        F is the Jacobian for the whole batch to first order: I plus the sum of the steps'
+        F - I, which is what each step's F holds with the step's velocity change, heading
+        cosine and sine summed over the batch. The second-order terms left out are
+        products of two steps' increments (~dt^2 * acceleration), as small as those the
+        per-step F already leaves out. Q for the batch's total time is exact for the
+        integrated white-noise model. Measurements bring P up to date before they use it,
+        so the batch is never longer than the gap between two of them or
+        COVARIANCE_BATCH_MAX samples, whichever is shorter.
+        """
+        dt = self._pending_dt
+        c, s = self._pending_c, self._pending_s
+        # F: identity but for these.
+        f = self._f
+        f[N * _ROW + VN] = f[E * _ROW + VE] = dt
+        f[YAW * _ROW + BG] = -dt
+        f[VN * _ROW + YAW] = -self._pending_dve
+        f[VE * _ROW + YAW] = self._pending_dvn
+        f[VN * _ROW + BAX] = -c
+        f[VN * _ROW + BAY] = s
+        f[VE * _ROW + BAX] = -s
+        f[VE * _ROW + BAY] = -c
+        # P = F P F^T + Q
+        np.dot(self._F, self.P, out=self._FP)
+        np.dot(self._FP, self._FT, out=self.P)
+        np.add(self.P, self._q(dt), out=self.P)
+        self._clear_pending()
+
+    def _clear_pending(self) -> None:
+        self._pending_steps = 0
+        self._pending_dt = self._pending_dvn = self._pending_dve = 0.0
+        self._pending_c = self._pending_s = 0.0
 
     def inflate(self, dt: float) -> None:
         """Grow the covariance by `dt` of process noise without moving the state (an IMU gap)."""
-        self._set_step(dt)
-        np.add(self.P, self._Q, out=self.P)
+        if self._pending_steps:
+            self._propagate_p()
+        np.add(self.P, self._q(dt), out=self.P)
 
     # --- measurements ------------------------------------------------------------------------
 
     def position_innovation(self, zn: float, ze: float, var: float) -> tuple[float, ...]:
         """(y_n, y_e, S_nn, S_ne, S_ee) of a position fix with variance `var` per axis."""
+        if self._pending_steps:
+            self._propagate_p()
         x, p = self.x, self.P
         return (zn - x[N], ze - x[E], p[N, N] + var, p[N, E], p[E, E] + var)
 
     def velocity_innovation(self, zn: float, ze: float, var: float) -> tuple[float, ...]:
+        if self._pending_steps:
+            self._propagate_p()
         x, p = self.x, self.P
         return (zn - x[VN], ze - x[VE], p[VN, VN] + var, p[VN, VE], p[VE, VE] + var)
 
     def yaw_innovation(self, z: float, var: float) -> tuple[float, float]:
         """(wrapped y, S) of a heading measurement."""
+        if self._pending_steps:
+            self._propagate_p()
         return wrap_angle(z - self.x[YAW]), self.P[YAW, YAW] + var
 
     def _fuse_scalar(self, j: int, y: float, r: float) -> None:
         """Fuse a measurement of state j alone (H = e_j) with innovation y and variance R = r."""
-        pht = self._PHt
-        np.copyto(pht, self._P_cols[j])  # P H^T
-        pht_list = pht.tolist()
-        s = pht_list[j] + r  # S = H P H^T + R
-        # x = x + K y, K = P H^T / S
-        gain = y / s
+        if self._pending_steps:
+            self._propagate_p()
+        pht = self._P_cols[j]  # P H^T: a view, read before P changes
+        s = float(pht[j]) + r  # S = H P H^T + R
+        root_s = math.sqrt(s)
+        # v = P H^T / sqrt(S), so that K = v / sqrt(S) and K S K^T = v v^T (exactly symmetric).
+        v = np.divide(pht, root_s, out=self._v)
+        # x = x + K y
+        gain = y / root_s
         x = self.x
-        for i in range(DIM_X):
-            x[i] += pht_list[i] * gain
-        # P = P - K S K^T = P - (P H^T)(P H^T)^T / S
-        k_s_kt = np.multiply(self._PHt_col, self._PHt_row, out=self._KSKt)
-        np.divide(k_s_kt, s, out=k_s_kt)
-        np.subtract(self.P, k_s_kt, out=self.P)
+        for i, v_i in enumerate(v.tolist()):
+            x[i] += v_i * gain
+        # P = P - K S K^T = P - v v^T, in place by BLAS: P^T is the same array in Fortran order.
+        _rank_one_update(-1.0, v, v, a=self._PT, overwrite_a=True)
 
     def fuse_position(self, zn: float, ze: float, var: float) -> None:
         self._fuse_scalar(N, zn - self.x[N], var)
@@ -196,14 +256,17 @@ class NavFilter:
         self._fuse_scalar(VN, zn - self.x[VN], var)
         self._fuse_scalar(VE, ze - self.x[VE], var)
 
-    def fuse_yaw(self, z: float, var: float) -> None:
+    def fuse_yaw(self, y: float, var: float) -> None:
+        """Fuse a heading measurement by its wrapped innovation y (from `yaw_innovation`)."""
         x = self.x
-        self._fuse_scalar(YAW, wrap_angle(z - x[YAW]), var)
+        self._fuse_scalar(YAW, y, var)
         x[YAW] = wrap_angle(x[YAW])
 
     # --- resets: jump states to a measurement, forgetting their correlations -----------------
 
     def reset(self, values: dict[int, float], var: float) -> None:
+        if self._pending_steps:
+            self._propagate_p()
         p = self.P
         for index, value in values.items():
             self.x[index] = value
@@ -215,4 +278,4 @@ class NavFilter:
 def _largest_eigenvalue(a: float, b: float, c: float) -> float:
     """Largest eigenvalue of the symmetric matrix [[a, b], [b, c]]."""
     half_diff = 0.5 * (a - c)
-    return float(0.5 * (a + c) + math.sqrt(half_diff * half_diff + b * b))
+    return 0.5 * (a + c) + math.sqrt(half_diff * half_diff + b * b)

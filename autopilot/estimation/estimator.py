@@ -99,6 +99,8 @@ class Estimator:
         self._nav_samples = -1
         self._health: EstimatorHealth | None = None
         self._health_samples = -1
+        self._stds_cache = (0.0, 0.0, 0.0)
+        self._stds_samples = -1
 
     # --- inputs ------------------------------------------------------------------------------
 
@@ -202,7 +204,7 @@ class Estimator:
         y, var = flt.yaw_innovation(heading, self._mag_var)
         rejected = self._mag_gate.test(nis_1d(y, var))
         if rejected is None:
-            flt.fuse_yaw(heading, self._mag_var)
+            flt.fuse_yaw(y, self._mag_var)
             return None
         self.counters["mag_gated"] += 1
         if not self._mag_gate.locked_out:
@@ -225,10 +227,11 @@ class Estimator:
     def nav_state(self) -> NavState:
         if self._nav_samples == self._samples and self._nav is not None:
             return self._nav
-        x, p = self._filter.x, self._filter.P
-        pos_std, yaw_std = self._position_std(), math.sqrt(p[YAW, YAW])
+        x = self._filter.x
+        pos_std, _, yaw_std = self._stds()
         time_usec = self._imu_usec
         now = time_usec if time_usec is not None else (self._gps_usec or 0)
+        position_healthy, heading_healthy = self._healthy(now, pos_std, yaw_std)
         nav = NavState(
             time_usec=time_usec or 0,
             north_m=x[N],
@@ -240,8 +243,8 @@ class Estimator:
             gyro_bias_z_radps=x[BG],
             position_std_m=pos_std,
             yaw_std_rad=yaw_std,
-            position_healthy=self._position_healthy(now, pos_std),
-            heading_healthy=self._heading_healthy(now, yaw_std),
+            position_healthy=position_healthy,
+            heading_healthy=heading_healthy,
         )
         self._nav, self._nav_samples = nav, self._samples
         return nav
@@ -267,16 +270,12 @@ class Estimator:
         ):
             return cached
         cfg = self.config
-        p = self._filter.P
-        pos_std, yaw_std = self._position_std(), math.sqrt(p[YAW, YAW])
-        vel_std = math.sqrt(self._filter.velocity_variance_max())
+        pos_std, vel_std, yaw_std = self._stds()
         gps_age = _age_s(now_usec, self._gps_usec)
-        position_healthy = self._position_healthy(now_usec, pos_std)
-        heading_healthy = self._heading_healthy(now_usec, yaw_std)
+        gps_healthy = gps_age <= cfg.gps_timeout_s
+        position_healthy, heading_healthy = self._healthy(now_usec, pos_std, yaw_std)
         velocity_healthy = (
-            self.position_initialised
-            and gps_age <= cfg.gps_timeout_s
-            and vel_std <= cfg.position_std_max_m
+            self.position_initialised and gps_healthy and vel_std <= cfg.position_std_max_m
         )
         predicted_ok = self.position_initialised and pos_std <= cfg.position_std_max_m
         flags = 0
@@ -301,7 +300,7 @@ class Estimator:
             velocity_healthy=velocity_healthy,
             position_healthy=position_healthy,
             imu_healthy=imu_age <= cfg.imu_timeout_s,
-            gps_healthy=gps_age <= cfg.gps_timeout_s,
+            gps_healthy=gps_healthy,
             mag_healthy=mag_age <= cfg.mag_timeout_s,
             position_std_m=pos_std,
             velocity_std_mps=vel_std,
@@ -389,22 +388,34 @@ class Estimator:
                 return f"{sensor} rejected: {abs(skew_s):.3f} s {side} the IMU"
         return None
 
-    def _position_std(self) -> float:
-        return math.sqrt(self._filter.position_variance_max())
+    def _stds(self) -> tuple[float, float, float]:
+        """(position, velocity, yaw) standard deviations, computed once per sample."""
+        if self._stds_samples != self._samples:
+            self._stds_cache = self._filter.stds()
+            self._stds_samples = self._samples
+        return self._stds_cache
 
-    def _position_healthy(self, now_usec: int, pos_std: float) -> bool:
-        return (
+    def _healthy(self, now_usec: int, pos_std: float, yaw_std: float) -> tuple[bool, bool]:
+        """(position healthy, heading healthy) at `now_usec`.
+
+        Position: initialised, position_std small enough, and GPS fused recently;
+        heading: initialised, yaw_std small enough, and the magnetometer fresh.
+        """
+        cfg = self.config
+        fused, mag = self._gps_fused_usec, self._mag_usec
+        position = (
             self.position_initialised
-            and pos_std <= self.config.position_std_max_m
-            and _age_s(now_usec, self._gps_fused_usec) <= self.config.gps_timeout_s
+            and pos_std <= cfg.position_std_max_m
+            and fused is not None
+            and (now_usec - fused) * 1e-6 <= cfg.gps_timeout_s
         )
-
-    def _heading_healthy(self, now_usec: int, yaw_std: float) -> bool:
-        return (
+        heading = (
             self.heading_initialised
             and yaw_std <= self._yaw_std_max_rad
-            and _age_s(now_usec, self._mag_usec) <= self.config.mag_timeout_s
+            and mag is not None
+            and (now_usec - mag) * 1e-6 <= cfg.mag_timeout_s
         )
+        return position, heading
 
     def _refuse(self, counter: str, reason: str) -> str:
         self.counters[counter] += 1
