@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
+from sitl.config import load_boat_config
+
 ROOT = Path(__file__).resolve().parents[1]
 WAIT_S = 10.0  # bound on every wait for the simulator
 pytestmark = pytest.mark.timeout(60)
@@ -217,8 +219,9 @@ def test_truth_csv_is_identical_for_the_same_seed(tmp_path):
     assert first == second
     lines = first.splitlines()
     assert lines[0].startswith("time_usec,")
-    assert len(lines) == 1 + 120  # a row per 5 ms physics step over 0.6 s
-    assert lines[1].split(",")[0] == "5000"
+    step_usec = load_boat_config().physics_step_usec
+    assert len(lines) == 1 + 600_000 // step_usec  # a row per physics step over 0.6 s
+    assert lines[1].split(",")[0] == str(step_usec)
 
 
 def test_real_time_mode_paces_frames_with_the_latest_command():
