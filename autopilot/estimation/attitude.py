@@ -76,9 +76,11 @@ class TiltEstimator:
         specific force before what is left is read as gravity.
         """
         fx, fy, fz = accel
-        acc_roll, acc_pitch = tilt_from_accel(
-            fx - kinematic_fwd_mps2, fy - kinematic_right_mps2, fz
-        )
+        fx -= kinematic_fwd_mps2
+        fy -= kinematic_right_mps2
+        # tilt_from_accel, inlined: this runs at the IMU rate.
+        acc_roll = math.atan2(-fy, -fz)
+        acc_pitch = math.atan2(fx, math.hypot(fy, fz))
         if not self.initialised or dt_s <= 0.0:
             if not self.initialised:
                 self._set(acc_roll, acc_pitch)
@@ -91,11 +93,15 @@ class TiltEstimator:
         gain = dt_s / (self._tau_s + dt_s)
         roll = self._roll + roll_rate * dt_s
         pitch = self._pitch + pitch_rate * dt_s
-        # Pitch held short of vertical so that the yaw rate's 1/cos(pitch) stays finite.
-        self._set(
-            roll + gain * wrap_angle(acc_roll - roll),
-            min(max(pitch + gain * (acc_pitch - pitch), -_PITCH_LIMIT), _PITCH_LIMIT),
-        )
+        roll_error = acc_roll - roll
+        if not -math.pi < roll_error <= math.pi:  # wrap_angle only when needed: it costs a call
+            roll_error = wrap_angle(roll_error)
+        roll += gain * roll_error
+        # Held short of vertical so that the yaw rate's 1/cos(pitch) stays finite.
+        pitch = min(max(pitch + gain * (acc_pitch - pitch), -_PITCH_LIMIT), _PITCH_LIMIT)
+        self._roll, self._pitch = roll, pitch
+        self._sr, self._cr = math.sin(roll), math.cos(roll)
+        self._sp, self._cp = math.sin(pitch), math.cos(pitch)
 
     def yaw_rate(self, gyro: tuple[float, float, float]) -> float:
         """The rate of change of heading (Euler yaw rate) from the body rates."""

@@ -165,7 +165,8 @@ class NavFilter:
         x[E] += (x[VE] + 0.5 * ae * dt) * dt
         x[VN] += an * dt
         x[VE] += ae * dt
-        x[YAW] = wrap_angle(yaw + (yaw_rate - x[BG]) * dt)
+        yaw += (yaw_rate - x[BG]) * dt
+        x[YAW] = yaw if -math.pi < yaw <= math.pi else wrap_angle(yaw)
         if self._pending_steps >= COVARIANCE_BATCH_MAX:
             self._propagate_p()
 
