@@ -135,8 +135,9 @@ def simulate(
             lat, lon, _ = ORIGIN.to_geodetic(north[i] + err[0] + off[0], east[i] + err[1] + off[1])
             vel = rng.normal(0.0, 0.1, 2)
             run.events.append(
-                GpsFix(time_usec, lat, lon, 10.0, vn[i] + vel[0], ve[i] + vel[1], 0.0,
-                       1.5, 3.0, 3, 12)
+                GpsFix(
+                    time_usec, lat, lon, 10.0, vn[i] + vel[0], ve[i] + vel[1], 0.0, 1.5, 3.0, 3, 12
+                )
             )
             run.gps_error_m.append((t[i], math.hypot(err[0], err[1])))
     return run

@@ -20,6 +20,8 @@ _PITCH_LIMIT = 1.5
 
 def wrap_angle(angle_rad: float) -> float:
     """`angle_rad` wrapped to (-pi, pi]."""
+    if -math.pi < angle_rad <= math.pi:
+        return angle_rad  # exact, and the common case
     wrapped = math.fmod(angle_rad + math.pi, _TWO_PI)
     if wrapped <= 0.0:
         wrapped += _TWO_PI
@@ -108,17 +110,33 @@ class TiltEstimator:
         _, q, r = gyro
         return (q * self._sr + r * self._cr) / self._cp
 
-    def level_accel(self, accel: tuple[float, float, float]) -> tuple[float, float]:
-        """The specific force rotated into the level, heading-aligned frame: (forward, right).
+    def level(self, vector: tuple[float, float, float]) -> tuple[float, float]:
+        """A body-frame vector rotated into the level, heading-aligned frame: (forward, right).
 
-        Gravity lies along the level frame's down axis, so these two are the
-        horizontal kinematic acceleration.
+        For the specific force, gravity lies along the level frame's down axis, so
+        these two are the horizontal kinematic acceleration.
         """
-        fx, fy, fz = accel
+        fx, fy, fz = vector
         sr, cr = self._sr, self._cr
         forward = fx * self._cp + (fy * sr + fz * cr) * self._sp
         right = fy * cr - fz * sr
         return forward, right
+
+    def mag_heading(
+        self,
+        field_gauss: tuple[float, float, float],
+        offset_gauss: tuple[float, float, float],
+        declination_rad: float,
+    ) -> tuple[float, float]:
+        """`mag_heading` at the current tilt, levelling with the kept sines and cosines."""
+        mx_h, my_h = self.level(
+            (
+                field_gauss[0] - offset_gauss[0],
+                field_gauss[1] - offset_gauss[1],
+                field_gauss[2] - offset_gauss[2],
+            )
+        )
+        return wrap_angle(math.atan2(-my_h, mx_h) + declination_rad), math.hypot(mx_h, my_h)
 
 
 def mag_heading(

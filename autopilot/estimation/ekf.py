@@ -53,8 +53,14 @@ DIM_X = 8
 COVARIANCE_BATCH_MAX = 3
 _Q_CACHE_SIZE = 16
 _ROW = DIM_X  # stride of a row in the flat view of P or F
-_STD_ENTRIES = np.array([N * _ROW + N, N * _ROW + E, E * _ROW + E,
-                         VN * _ROW + VN, VN * _ROW + VE, VE * _ROW + VE, YAW * _ROW + YAW])  # fmt: skip
+# The entries of P behind the reported standard deviations, as indices into its flat view.
+_STD_ENTRIES = np.array(
+    [
+        *(N * _ROW + N, N * _ROW + E, E * _ROW + E),
+        *(VN * _ROW + VN, VN * _ROW + VE, VE * _ROW + VE),
+        YAW * _ROW + YAW,
+    ]
+)
 
 
 class NavFilter:
@@ -65,9 +71,31 @@ class NavFilter:
     valid) and symmetric.
     """
 
-    __slots__ = ("P", "_F", "_FP", "_FT", "_PT", "_P_cols", "_f", "_p", "_pending_c",
-                 "_pending_dt", "_pending_dve", "_pending_dvn", "_pending_s", "_pending_steps",
-                 "_q_by_dt", "_qa", "_qba", "_qbg", "_qg", "_v", "x")  # fmt: skip
+    __slots__ = (
+        "P",
+        "_F",
+        "_FP",
+        "_FT",
+        "_PT",
+        "_P_cols",
+        "_batch_dt",
+        "_batch_q",
+        "_f",
+        "_p",
+        "_pending_c",
+        "_pending_dt",
+        "_pending_dve",
+        "_pending_dvn",
+        "_pending_s",
+        "_pending_steps",
+        "_q_by_dt",
+        "_qa",
+        "_qba",
+        "_qbg",
+        "_qg",
+        "_v",
+        "x",
+    )
 
     def __init__(
         self,
@@ -86,15 +114,19 @@ class NavFilter:
         self.x = [0.0] * DIM_X
         # Position, velocity and yaw start unknown; they are set from their first measurement.
         self.P = np.diag(
-            [1e4, 1e4, 1e2, 1e2, math.pi**2, init_gyro_bias_std**2]
-            + [init_accel_bias_std**2] * 2
+            [1e4, 1e4, 1e2, 1e2, math.pi**2, init_gyro_bias_std**2] + [init_accel_bias_std**2] * 2
         )
         self._F = np.eye(DIM_X)
         self._f = self._F.reshape(-1)  # a flat view: one index per entry set
         self._FT = self._F.T
         self._FP = np.empty((DIM_X, DIM_X))  # scratch for F P
         self._q_by_dt: dict[float, np.ndarray] = {}
-        self._clear_pending()
+        self._batch_dt = math.nan  # the batch length F's constant entries and _batch_q are for
+        self._batch_q = self._q(0.0)
+        # The IMU steps whose covariance prediction is still to do, and their sums.
+        self._pending_steps = 0
+        self._pending_dt = self._pending_dvn = self._pending_dve = 0.0
+        self._pending_c = self._pending_s = 0.0
         # Views made once: creating a numpy view costs as much as the arithmetic on it.
         self._P_cols = [self.P[:, j] for j in range(DIM_X)]
         self._p = self.P.reshape(-1)  # flat view: one index per entry read
@@ -186,8 +218,11 @@ class NavFilter:
         c, s = self._pending_c, self._pending_s
         # F: identity but for these.
         f = self._f
-        f[N * _ROW + VN] = f[E * _ROW + VE] = dt
-        f[YAW * _ROW + BG] = -dt
+        if dt != self._batch_dt:  # batches mostly repeat their length
+            self._batch_dt = dt
+            f[N * _ROW + VN] = f[E * _ROW + VE] = dt
+            f[YAW * _ROW + BG] = -dt
+            self._batch_q = self._q(dt)
         f[VN * _ROW + YAW] = -self._pending_dve
         f[VE * _ROW + YAW] = self._pending_dvn
         f[VN * _ROW + BAX] = -c
@@ -197,10 +232,7 @@ class NavFilter:
         # P = F P F^T + Q
         np.dot(self._F, self.P, out=self._FP)
         np.dot(self._FP, self._FT, out=self.P)
-        np.add(self.P, self._q(dt), out=self.P)
-        self._clear_pending()
-
-    def _clear_pending(self) -> None:
+        np.add(self.P, self._batch_q, out=self.P)
         self._pending_steps = 0
         self._pending_dt = self._pending_dvn = self._pending_dve = 0.0
         self._pending_c = self._pending_s = 0.0

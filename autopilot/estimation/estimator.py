@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from autopilot.estimation.attitude import TiltEstimator, mag_heading
+from autopilot.estimation.attitude import TiltEstimator
 from autopilot.estimation.config import EstimatorConfig
 from autopilot.estimation.ekf import BG, VE, VN, YAW, E, N, NavFilter
 from autopilot.estimation.gating import Gate, nis_1d, nis_2d
@@ -137,7 +137,7 @@ class Estimator:
         )
         yaw_rate = tilt.yaw_rate(s.gyro_radps)
         if dt > 0.0:
-            accel_fwd, accel_right = tilt.level_accel(s.accel_mps2)
+            accel_fwd, accel_right = tilt.level(s.accel_mps2)
             self._filter.predict(accel_fwd, accel_right, yaw_rate, dt)
         self._yaw_rate = yaw_rate - x[BG]
         return None
@@ -180,12 +180,8 @@ class Estimator:
         reason = check_mag(s, self.config) or self._timing("MAG", s.time_usec, self._mag_usec)
         heading, horizontal = 0.0, 0.0
         if reason is None:
-            heading, horizontal = mag_heading(
-                s.field_gauss,
-                self._tilt.roll_rad,
-                self._tilt.pitch_rad,
-                self.config.mag_offset_gauss,
-                self._declination_rad,
+            heading, horizontal = self._tilt.mag_heading(
+                s.field_gauss, self.config.mag_offset_gauss, self._declination_rad
             )
             if horizontal < self.config.mag_min_horizontal_gauss:
                 reason = (
