@@ -19,6 +19,7 @@ from autopilot.estimation import (
     wrap_angle,
 )
 from autopilot.estimation import health as health_flags
+from autopilot.estimation.ekf import COVARIANCE_BATCH_MAX, DIM_X, NavFilter
 from drivers.geo import LocalFrame
 from drivers.samples import GpsFix, ImuSample, MagSample
 from drivers.tomlconfig import ConfigError, from_dict
@@ -251,3 +252,97 @@ def test_gps_delay_is_compensated_along_the_velocity() -> None:
     nav = est.nav_state()
     assert nav.east_m == pytest.approx(speed * 10.0, abs=0.02)  # the fix itself lags by 0.2 m
     assert nav.vel_east_mps == pytest.approx(speed, abs=0.01)
+
+
+# --- the filter's hand-written algebra ------------------------------------------------------
+
+
+def _filter() -> NavFilter:
+    cfg = EstimatorConfig()
+    return NavFilter(
+        accel_noise=cfg.accel_noise_mps2_rthz,
+        gyro_noise=cfg.gyro_noise_radps_rthz,
+        gyro_bias_rw=cfg.gyro_bias_rw_radps_rthz,
+        accel_bias_rw=cfg.accel_bias_rw_mps2_rthz,
+        init_gyro_bias_std=cfg.init_gyro_bias_std_radps,
+        init_accel_bias_std=cfg.init_accel_bias_std_mps2,
+    )
+
+
+def _correlated(flt: NavFilter, seed: int) -> None:
+    """Give the filter a full, well-conditioned covariance and a state off zero."""
+    rng = np.random.default_rng(seed)
+    a = rng.normal(0.0, 1.0, (DIM_X, DIM_X))
+    flt.P[...] = a @ a.T + DIM_X * np.eye(DIM_X)
+    flt.x[:] = rng.normal(0.0, 1.0, DIM_X).tolist()
+
+
+@given(st.integers(0, 2**32 - 1))
+@settings(max_examples=30, deadline=None)
+def test_sequential_scalar_position_fusion_equals_the_joint_kalman_update(seed: int) -> None:
+    flt = _filter()
+    _correlated(flt, seed)
+    x0, p0 = np.array(flt.x), flt.P.copy()
+    z, var = np.array([3.0, -2.0]), 2.25
+    h = np.zeros((2, DIM_X))
+    h[0, 0] = h[1, 1] = 1.0
+    s = h @ p0 @ h.T + var * np.eye(2)
+    k = p0 @ h.T @ np.linalg.inv(s)
+    flt.fuse_position(float(z[0]), float(z[1]), var)
+    assert np.allclose(flt.x, x0 + k @ (z - h @ x0), rtol=1e-9, atol=1e-9)
+    assert np.allclose(flt.P, (np.eye(DIM_X) - k @ h) @ p0, rtol=1e-9, atol=1e-9)
+    assert np.array_equal(flt.P, flt.P.T)  # v v^T keeps it exactly symmetric
+
+
+def test_yaw_fusion_wraps_the_innovation_and_the_state() -> None:
+    flt = _filter()
+    flt.reset({4: math.pi - 0.01}, 0.01)
+    y, s = flt.yaw_innovation(-math.pi + 0.01, 0.01)  # 0.02 rad ahead, across +-pi
+    assert y == pytest.approx(0.02) and s == pytest.approx(0.02)
+    flt.fuse_yaw(y, 0.01)
+    assert flt.x[4] == pytest.approx(math.pi) or flt.x[4] == pytest.approx(-math.pi)
+    assert -math.pi < flt.x[4] <= math.pi
+    assert flt.P[4, 4] == pytest.approx(0.005)
+
+
+def test_batched_covariance_prediction_matches_the_per_step_one() -> None:
+    steps = [(0.3, 0.15, 0.1), (0.25, 0.16, 0.12), (0.2, 0.14, 0.11)]
+    settled_filter = settled()._filter
+    batched, per_step = _filter(), _filter()
+    for flt in (batched, per_step):
+        flt.P[...] = settled_filter.P
+        flt.x[:] = settled_filter.x
+    p0 = batched.P.copy()
+    for i, step in enumerate(steps):
+        batched.predict(*step, 0.01)
+        if i < COVARIANCE_BATCH_MAX - 1:
+            assert np.array_equal(batched.P, p0)  # still batched: nothing has used P
+        per_step.predict(*step, 0.01)
+        per_step.yaw_innovation(0.0, 1.0)  # a measurement: brings P up to date, one step
+    assert batched.x == per_step.x  # the state itself moves every sample either way
+    change = np.abs(per_step.P - p0).max()
+    assert change > 0.0
+    # Only products of two steps' increments differ (~dt^2 * acceleration).
+    assert np.abs(batched.P - per_step.P).max() < 0.01 * change
+
+
+def test_a_measurement_brings_the_covariance_up_to_date_before_it_is_used() -> None:
+    flt = _filter()
+    _correlated(flt, 3)
+    p0 = flt.P.copy()
+    flt.predict(0.3, 0.1, 0.05, 0.01)
+    assert np.array_equal(flt.P, p0)
+    _, s = flt.yaw_innovation(0.0, 0.01)
+    assert s == pytest.approx(flt.P[4, 4] + 0.01) and flt.P[4, 4] > p0[4, 4]
+
+
+def test_outputs_are_cached_until_the_next_sample() -> None:
+    est = settled()
+    nav, health = est.nav_state(), est.health(2_000_000)
+    assert est.nav_state() is nav and est.health(2_000_000) is health
+    assert est.health(2_005_000) is not health and est.health(2_005_000).imu_age_s > 0.0
+    est.on_imu(ImuSample(1_000, LEVEL, STILL))  # refused (not after the last), still a sample
+    assert est.health(2_000_000).last_reason is not None
+    assert est.on_imu(imu(2_010_000)) is None
+    moved = est.nav_state()
+    assert moved is not nav and moved.time_usec == 2_010_000

@@ -27,13 +27,17 @@ its `predict` 8 us (fresh 8x8 arrays and prior copies each call). Here:
 
 - x is a list of 8 Python floats: the mean is touched element by element, which
   is several times faster on floats than on numpy items.
-- P is one 8x8 numpy array updated only in place, F and Q are preallocated;
-  the predict is two `dot`s into scratch arrays.
+- P is one 8x8 numpy array updated only in place, F is preallocated and Q is
+  built once per step length; P = F P F^T + Q is two `dot`s into scratch arrays.
+- The state moves every IMU sample, but the covariance prediction is batched:
+  done once for the samples since the last one, when a measurement is about to
+  use P or after COVARIANCE_BATCH_MAX samples (see `_propagate_p`). With the
+  magnetometer at half the IMU rate this halves the covariance work.
 - Every measurement is fused as scalar updates with H a unit row e_j (GPS
   position and velocity as two each, which is exact for a diagonal R and
   linear measurements): S is a number, so no inverse, and the gain is the
   column P[:, j] / S.
-- The update is the textbook P = P - K S K^T, with K S K^T formed as v v^T,
+- The update is the textbook (not Joseph) P = P - K S K^T, with K S K^T formed as v v^T,
   v = P H^T / sqrt(S), so that it is exactly symmetric, and applied in place
   by one BLAS rank-one update (scipy's `dger`) instead of three numpy passes.
 """
