@@ -9,7 +9,10 @@ rejections in a row, or an IMU gap reset the prediction's time reference).
 
 `nav_state()` and `health(now_usec)` are cached until the next sample (any
 `on_*` call, used or refused): the autopilot asks for them more than once per
-frame, and nothing else changes them.
+frame, and nothing else changes them. Their standard deviations come from the
+covariance as of its last prediction, which the filter batches over up to
+`ekf.COVARIANCE_BATCH_MAX` IMU samples (see `ekf`): they may miss the last
+20 ms of process noise, while the state itself is always current.
 """
 
 from __future__ import annotations
