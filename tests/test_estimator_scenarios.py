@@ -240,7 +240,7 @@ def test_gps_outage_dead_reckons_and_recovers() -> None:
     run = simulate(4, 80.0, ramp(1.5, 10.0), constant(0.0), math.radians(100.0),
                    gps_outage=(40.0, 50.0))  # fmt: skip
     threshold = 1.0
-    res = run_estimator(run, config(position_std_max_m=threshold, gps_timeout_s=30.0))
+    res = run_estimator(run, config(position_std_max_m=threshold))
     pos_err, _ = errors(run, res, 40.0, 50.0)
     assert pos_err.max() < 5.0
     during = [s for s in res.states if 40.0e6 <= s.time_usec - T0_USEC < 50.0e6]
@@ -256,9 +256,9 @@ def test_gps_outage_dead_reckons_and_recovers() -> None:
     assert res.est.counters["gps_pos_gated"] == 0
 
 
-def test_gps_timeout_makes_position_unhealthy() -> None:
+def test_dead_reckoning_time_limit_makes_position_unhealthy() -> None:
     run = simulate(5, 60.0, ramp(1.5, 10.0), constant(0.0), 0.0, gps_outage=(30.0, 60.1))
-    res = run_estimator(run, config(gps_timeout_s=3.0, position_std_max_m=50.0))
+    res = run_estimator(run, config(dead_reckoning_max_s=3.0, position_std_max_m=50.0))
     by_time = {round((s.time_usec - T0_USEC) / 1e4): s for s in res.states}
     assert by_time[3250].position_healthy  # 2.7 s after the last fix at 29.8 s
     assert not by_time[3300].position_healthy  # 3.2 s after

@@ -84,7 +84,17 @@ class EstimatorConfig:
     )
     # Health.
     position_std_max_m: float = bounded(5.0, lo=0.0, lo_open=True, unit="m")
-    gps_timeout_s: float = bounded(3.0, lo=0.0, lo_open=True, unit="s")
+    gps_timeout_s: float = bounded(
+        3.0, lo=0.0, lo_open=True, unit="s", doc="GPS older than this is reported unhealthy"
+    )
+    dead_reckoning_max_s: float = bounded(
+        30.0,
+        lo=0.0,
+        lo_open=True,
+        unit="s",
+        doc="without a GPS fix the position stays usable this long, at most (and only while "
+        "position_std_max_m holds): a short outage must not stop a mission",
+    )
     yaw_std_max_deg: float = bounded(10.0, lo=0.0, lo_open=True, unit="deg")
     mag_timeout_s: float = bounded(1.0, lo=0.0, lo_open=True, unit="s")
     imu_timeout_s: float = bounded(0.2, lo=0.0, lo_open=True, unit="s")

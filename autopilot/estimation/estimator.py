@@ -397,7 +397,9 @@ class Estimator:
     def _healthy(self, now_usec: int, pos_std: float, yaw_std: float) -> tuple[bool, bool]:
         """(position healthy, heading healthy) at `now_usec`.
 
-        Position: initialised, position_std small enough, and GPS fused recently;
+        Position: initialised, position_std small enough, GPS fused within
+        dead_reckoning_max_s (dead reckoning carries it through an outage) and the
+        IMU fresh (without it nothing propagates, so the std would not grow);
         heading: initialised, yaw_std small enough, and the magnetometer fresh.
         """
         cfg = self.config
@@ -406,7 +408,8 @@ class Estimator:
             self.position_initialised
             and pos_std <= cfg.position_std_max_m
             and fused is not None
-            and (now_usec - fused) * 1e-6 <= cfg.gps_timeout_s
+            and (now_usec - fused) * 1e-6 <= cfg.dead_reckoning_max_s
+            and _age_s(now_usec, self._imu_usec) <= cfg.imu_timeout_s
         )
         heading = (
             self.heading_initialised
