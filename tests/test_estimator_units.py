@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from filterpy import kalman as filterpy_kalman
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -291,6 +292,23 @@ def test_sequential_scalar_position_fusion_equals_the_joint_kalman_update(seed: 
     flt.fuse_position(float(z[0]), float(z[1]), var)
     assert np.allclose(flt.x, x0 + k @ (z - h @ x0), rtol=1e-9, atol=1e-9)
     assert np.allclose(flt.P, (np.eye(DIM_X) - k @ h) @ p0, rtol=1e-9, atol=1e-9)
+    assert np.array_equal(flt.P, flt.P.T)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("state", [0, 4, 5])
+def test_hand_written_scalar_update_equals_filterpys(seed: int, state: int) -> None:
+    """The hot-path update (heading at 50 Hz) is checked against the library's own."""
+    flt = _filter()
+    _correlated(flt, seed)
+    x0, p0 = np.array(flt.x).reshape(DIM_X, 1), flt.P.copy()
+    h = np.zeros((1, DIM_X))
+    h[0, state] = 1.0
+    y, r = 0.3, 0.04
+    x_ref, p_ref = filterpy_kalman.update(x0, p0, np.array([x0[state, 0] + y]), r, h)
+    flt._fuse_scalar(state, y, r)
+    assert np.allclose(np.array(flt.x), x_ref[:, 0], rtol=1e-10, atol=1e-12)
+    assert np.allclose(flt.P, p_ref, rtol=1e-9, atol=1e-12)
     assert np.array_equal(flt.P, flt.P.T)  # v v^T keeps it exactly symmetric
 
 

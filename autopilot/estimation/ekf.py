@@ -18,12 +18,13 @@ integrates velocity. The yaw rate is therefore an output (gyro minus the
 estimated bias), not a state of its own: the gyro measures it directly at
 100 Hz, and a state would only be a lagged copy of it.
 
-Why not filterpy: the filter runs inside the autopilot, which runs in lockstep
-with the simulator and has about 100 us per 30 ms frame for everything; the
-estimator's share is 35 us for 3 predicts, 1.5 heading fusions and the GPS.
-filterpy's `ExtendedKalmanFilter.update` measured 18-20 us per call (a matrix
-inverse, the Joseph form as four 8x8 products, deep copies of z, x and P) and
-its `predict` 8 us (fresh 8x8 arrays and prior copies each call). Here:
+filterpy, and where not: the GPS fixes (5 Hz) are fused by filterpy's
+`kalman.update`, the library's textbook (Joseph-form) update with the 2x2 R.
+The hot path is hand-written: the filter runs inside the autopilot, in lockstep
+with the simulator, with about 100 us per 30 ms frame for everything, and
+filterpy's generic `ExtendedKalmanFilter.predict` costs 8 us and its `update`
+18-20 us per call (fresh 8x8 arrays, an inverse, deep copies); at 100 Hz of
+prediction and 50 Hz of heading that alone would be 110 us a frame. So:
 
 - x is a list of 8 Python floats: the mean is touched element by element, which
   is several times faster on floats than on numpy items.
@@ -47,12 +48,25 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from filterpy import kalman
 from scipy.linalg.blas import dger as _rank_one_update
 
 from autopilot.estimation.attitude import wrap_angle
 
 N, E, VN, VE, YAW, BG, BAX, BAY = range(8)
 DIM_X = 8
+
+
+def _selector(*states: int) -> np.ndarray:
+    """H for a measurement of the given states themselves."""
+    h = np.zeros((len(states), DIM_X))
+    for row, state in enumerate(states):
+        h[row, state] = 1.0
+    return h
+
+
+_H_POSITION = _selector(N, E)
+_H_VELOCITY = _selector(VN, VE)
 # IMU samples whose covariance prediction may be done as one (a 30 ms simulator frame).
 COVARIANCE_BATCH_MAX = 3
 _Q_CACHE_SIZE = 16
@@ -285,13 +299,28 @@ class NavFilter:
         # P = P - K S K^T = P - v v^T, in place by BLAS: P^T is the same array in Fortran order.
         _rank_one_update(-1.0, v, v, a=self._PT, overwrite_a=True)
 
+    def _fuse_pair(self, h: np.ndarray, z: tuple[float, float], var: float) -> None:
+        """Fuse a 2-D GPS measurement z = H x + v, R = var I, with filterpy's update.
+
+        At 5 Hz its cost (about 15 us) does not matter, and the library's Joseph-form
+        update is the reference the scalar updates above are checked against.
+        """
+        if self._pending_steps:
+            self._propagate_p()
+        x = np.array(self.x).reshape(DIM_X, 1)
+        x, p = kalman.update(x, self.P, np.array(z), np.eye(2) * var, h)
+        self.x[:] = x[:, 0].tolist()
+        # In place, so the views of P stay valid; averaged with its transpose because
+        # the Joseph form is symmetric only to rounding, and the scalar updates keep
+        # P exactly symmetric from here on.
+        np.add(p, p.T, out=self.P)
+        self.P *= 0.5
+
     def fuse_position(self, zn: float, ze: float, var: float) -> None:
-        self._fuse_scalar(N, zn - self.x[N], var)
-        self._fuse_scalar(E, ze - self.x[E], var)
+        self._fuse_pair(_H_POSITION, (zn, ze), var)
 
     def fuse_velocity(self, zn: float, ze: float, var: float) -> None:
-        self._fuse_scalar(VN, zn - self.x[VN], var)
-        self._fuse_scalar(VE, ze - self.x[VE], var)
+        self._fuse_pair(_H_VELOCITY, (zn, ze), var)
 
     def fuse_yaw(self, y: float, var: float) -> None:
         """Fuse a heading measurement by its wrapped innovation y (from `yaw_innovation`)."""
