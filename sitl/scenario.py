@@ -337,14 +337,15 @@ class Runner:
             "mission_complete": bool(self.nav_seqs) and len(reached) == len(self.nav_seqs),
         }
         metrics: dict[str, Any] = {}
-        sim_time = 0.0
+        end_usec = 0
         truth: Truth | None = None
         if truth_path.exists() and truth_path.stat().st_size > 0:
             truth = read_truth(truth_path)
             if truth.time_usec.size:
-                sim_time = float(truth.time_usec[-1]) * 1e-6
+                end_usec = self._end_usec(int(truth.time_usec[-1]))
         if truth is not None and truth.time_usec.size and obs.engaged_usec is not None:
-            metrics = self._metrics(truth, obs.engaged_usec)
+            metrics = self._metrics(truth, obs.engaged_usec, end_usec)
+        sim_time = end_usec * 1e-6
         result |= {
             "cross_track_rms_m": metrics.get("cross_track_rms_m"),
             "cross_track_max_m": metrics.get("cross_track_max_m"),
@@ -365,18 +366,27 @@ class Runner:
             result["failure"] = self.failure
         return result
 
-    def _metrics(self, truth: Truth, start: int) -> dict[str, Any]:
+    def _end_usec(self, truth_end_usec: int) -> int:
+        """Where the run's scored span ends: at mission completion (plus the watch after it)
+        when it completed, else at the simulator's last step. The processes stop a few
+        frames later, at a time the machine's speed decides; nothing after this counts.
+        """
+        complete = self.observed.complete_usec
+        if complete is None:
+            return truth_end_usec
+        return min(truth_end_usec, complete + round(self.plan.hold_after_s * 1e6))
+
+    def _metrics(self, truth: Truth, start: int, end: int) -> dict[str, Any]:
         obs = self.observed
-        end = int(truth.time_usec[-1])
-        positions = [p for p in obs.positions if p[0] >= start]
+        positions = [p for p in obs.positions if start <= p[0] <= end]
         out: dict[str, Any] = {}
         if self.nav_seqs:
             legs_end = obs.complete_usec if obs.complete_usec is not None else end
             xt_rms, xt_max, _ = cross_track_stats(truth, self._legs(truth, start, legs_end))
             out["cross_track_rms_m"], out["cross_track_max_m"] = _round(xt_rms), _round(xt_max)
         pos_rms, _ = position_rms(truth, positions)
-        hdg_rms, _ = heading_rms_deg(truth, [a for a in obs.attitudes if a[0] >= start])
-        gps_rms, _ = position_rms(truth, [g for g in obs.gps if g[0] >= start])
+        hdg_rms, _ = heading_rms_deg(truth, [a for a in obs.attitudes if start <= a[0] <= end])
+        gps_rms, _ = position_rms(truth, [g for g in obs.gps if start <= g[0] <= end])
         errors = position_errors(truth, positions)
         out |= {
             "estimator_position_rms_m": _round(pos_rms),

@@ -100,9 +100,13 @@ def test_estimator_beats_raw_gps_and_holds_heading(square: dict[str, Any]) -> No
 def test_same_scenario_and_seed_give_identical_results(
     square: dict[str, Any], square_again: dict[str, Any]
 ) -> None:
-    truth_a = Path(square["truth_csv"]).read_bytes()
-    truth_b = Path(square_again["truth_csv"]).read_bytes()
-    assert truth_a == truth_b, "the simulator's truth differs between two runs of one scenario"
+    # The processes stop a few frames after completion, when the machine's speed says;
+    # up to the end of the shorter run, every physics step must be the same.
+    rows_a = Path(square["truth_csv"]).read_text().splitlines()
+    rows_b = Path(square_again["truth_csv"]).read_text().splitlines()
+    common = min(len(rows_a), len(rows_b))
+    assert int(rows_a[common - 1].split(",")[0]) >= square["sim_time_s"] * 1e6
+    assert rows_a[:common] == rows_b[:common], "the truth differs between two runs"
     same = {k: v for k, v in square.items() if k not in WALL_CLOCK_KEYS}
     again = {k: v for k, v in square_again.items() if k not in WALL_CLOCK_KEYS}
     assert same == again
