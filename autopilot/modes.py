@@ -28,32 +28,23 @@ from dataclasses import dataclass
 from autopilot.control.loops import Controllers
 from autopilot.guidance import IDLE, GuidanceEvent, GuidanceOutput, Navigator
 from autopilot.mission_items import MissionItem
+from autopilot.mode_numbers import (
+    ACRO,
+    AUTO,
+    GUIDED,
+    HOLD,
+    LOITER,
+    MANUAL,
+    MODE_NAMES,
+    RTL,
+    SMART_RTL,
+    STEERING,
+)
 from autopilot.params import Params
 from autopilot.types import NavState, Setpoint
 from drivers.geo import LocalFrame
 from drivers.samples import ActuatorCommand
 
-MANUAL = 0
-ACRO = 1
-STEERING = 3
-HOLD = 4
-LOITER = 5
-AUTO = 10
-RTL = 11
-SMART_RTL = 12
-GUIDED = 15
-
-MODE_NAMES = {
-    MANUAL: "MANUAL",
-    ACRO: "ACRO",
-    STEERING: "STEERING",
-    HOLD: "HOLD",
-    LOITER: "LOITER",
-    AUTO: "AUTO",
-    RTL: "RTL",
-    SMART_RTL: "SMART_RTL",
-    GUIDED: "GUIDED",
-}
 MANUAL_MODES = frozenset({MANUAL, ACRO, STEERING})
 POSITION_MODES = frozenset({LOITER, AUTO, RTL, SMART_RTL, GUIDED})
 # Arming starts the motor under the mode's control; going home is not a way to start.

@@ -5,22 +5,7 @@ codec and the sockets live in `drivers/`, the asyncio glue in `service.py`.
 """
 
 from autopilot.gcs.commands import Command, CommandHandler
-from autopilot.gcs.identity import (
-    ACRO,
-    AUTO,
-    CAPABILITIES,
-    GUIDED,
-    HOLD,
-    LOITER,
-    MANUAL,
-    MODE_NAMES,
-    RTL,
-    SMART_RTL,
-    STEERING,
-    autopilot_version,
-    base_mode,
-    heartbeat,
-)
+from autopilot.gcs.identity import CAPABILITIES, autopilot_version, base_mode, heartbeat
 from autopilot.gcs.mission_protocol import MissionProtocol, decode_item, encode_item
 from autopilot.gcs.params_protocol import ParamsProtocol
 from autopilot.gcs.server import GcsServer
@@ -35,6 +20,18 @@ from autopilot.gcs.vehicle_api import (
     VehicleSnapshot,
 )
 from autopilot.gcs.wire import Reply, statustext
+from autopilot.mode_numbers import (
+    ACRO,
+    AUTO,
+    GUIDED,
+    HOLD,
+    LOITER,
+    MANUAL,
+    MODE_NAMES,
+    RTL,
+    SMART_RTL,
+    STEERING,
+)
 
 __all__ = [
     "ACRO",

@@ -13,10 +13,11 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from autopilot.gcs.identity import MODE_NAMES, RTL, autopilot_version
+from autopilot.gcs.identity import autopilot_version
 from autopilot.gcs.telemetry import Telemetry
 from autopilot.gcs.vehicle_api import VehicleApi, VehicleSnapshot
 from autopilot.gcs.wire import Reply, sender
+from autopilot.mode_numbers import MODE_NAMES, RTL
 
 ARM_FORCE_CODES = (2989.0, 21196.0)
 _DEG_E7 = 1e7

@@ -8,27 +8,14 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-MANUAL = 0
-ACRO = 1
-STEERING = 3
-HOLD = 4
-LOITER = 5
-AUTO = 10
-RTL = 11
-SMART_RTL = 12
-GUIDED = 15
-
-MODE_NAMES = {
-    MANUAL: "MANUAL",
-    ACRO: "ACRO",
-    STEERING: "STEERING",
-    HOLD: "HOLD",
-    LOITER: "LOITER",
-    AUTO: "AUTO",
-    RTL: "RTL",
-    SMART_RTL: "SMART_RTL",
-    GUIDED: "GUIDED",
-}
+from autopilot.mode_numbers import (
+    AUTO,
+    GUIDED,
+    LOITER,
+    MANUAL,
+    RTL,
+    SMART_RTL,
+)
 
 # Modes in which ArduPilot Rover sets MAV_MODE_FLAG_GUIDED_ENABLED (Rover's is_autopilot_mode).
 _GUIDED_FLAG_MODES = {AUTO, GUIDED, RTL, SMART_RTL, LOITER}

@@ -13,8 +13,9 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from autopilot.gcs.identity import AUTO, heartbeat
+from autopilot.gcs.identity import heartbeat
 from autopilot.gcs.vehicle_api import VehicleSnapshot
+from autopilot.mode_numbers import AUTO
 
 UINT16_MAX = 65535
 INT16_MAX = 32767
