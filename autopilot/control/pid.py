@@ -290,6 +290,8 @@ class VelocityPID(_DiscretePID):
         if self._alpha != 0.0:
             d = self._alpha * d_prev + (1.0 - self._alpha) * d
         m = self._m1 + self._ki_ts * e_int - self._kp * dc + d - d_prev
+        # The limit is inlined, as in the positional form: a call to _limit would cost a
+        # quarter of the update.
         if m > self._hi:
             m = self._hi
         elif m < self._lo:
