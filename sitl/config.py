@@ -191,7 +191,13 @@ def boat_config_from_dict(data: dict[str, Any], where: str = "") -> BoatConfig:
 
 
 def load_boat_config(path: str | Path | None = None) -> BoatConfig:
-    """Load `path` (None: the packaged `configs/boat.toml`); ConfigError names the bad key."""
+    """Load `path` (None: the repository's `configs/boat.toml`); ConfigError names the bad key.
+
+    Installed without the repository (`pip install .`), the default file is not
+    there; its values are then the dataclasses' defaults, which a test keeps equal.
+    """
+    if path is None and not DEFAULT_CONFIG_PATH.exists():
+        return BoatConfig()
     p = DEFAULT_CONFIG_PATH if path is None else Path(path)
     data = read_toml(p)
     try:
