@@ -30,8 +30,6 @@ class LinkConfig:
     gcs: tuple[str, ...] = ("udpout:127.0.0.1:14550",)
     log_dir: str = "logs"
     actuators: str = "hil"
-    can_interface: str = "udp_multicast"
-    can_channel: str = "239.74.163.2"
     sysid: int = bounded(1, lo=1, hi=255)
     sim_timeout_s: float = bounded(
         5.0, lo=0.1, unit="s", doc="how long the simulator may be silent before it is reported"

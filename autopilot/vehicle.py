@@ -16,7 +16,6 @@ vehicle holds, refuses to arm and keeps any uploaded mission for later.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 from autopilot.arming import SensorWatch, arming_refusal, request_arm
@@ -29,7 +28,7 @@ from autopilot.gcs.vehicle_api import (
     VehicleSnapshot,
 )
 from autopilot.mission_items import MissionItem
-from autopilot.modes import HOLD, MANUAL_MODES, ManualInput, ModeMachine, VehicleOutput, mode_name
+from autopilot.modes import HOLD, ManualInput, ModeMachine, VehicleOutput, mode_name
 from autopilot.params import Params
 from autopilot.types import NavState
 from drivers.geo import LocalFrame
@@ -62,12 +61,10 @@ class Vehicle:
         self.machine: ModeMachine | None = None
         self.messages: list[Message] = []
         self.rejected: dict[str, int] = {}
-        self.overruns = 0
-        self.ticks = 0
         self.command = ActuatorCommand(0, 0.0, 0.0, 0.0)
         self.output: VehicleOutput | None = None
         self.home: tuple[float, float] | None = None  # lat, lon
-        self.reboot_requested = False
+        self._estimator_config = estimator_config
         self._mission: list[MissionItem] = []
         self._mission_current = 0
         self._gps: GpsFix | None = None
@@ -137,9 +134,6 @@ class Vehicle:
     def tick(self, time_usec: int, last_tick_overran: bool = False) -> ActuatorCommand:
         """One control cycle at `time_usec`: failsafes, modes, guidance, loops."""
         self._time_usec = max(self._time_usec, time_usec)
-        self.ticks += 1
-        if last_tick_overran:
-            self.overruns += 1
         self.failsafes.note_tick(last_tick_overran)
         machine = self.machine
         if machine is None:
@@ -285,14 +279,23 @@ class Vehicle:
             )
 
     def reboot(self) -> str | None:
+        """A soft reboot: the estimate, home, modes and failsafes start again from nothing.
+
+        The mission and the parameters stay, as they would in a flight controller's
+        storage; the link and its logs go on.
+        """
         if self.machine is not None and self.machine.armed:
             return "disarm before rebooting"
-        self.reboot_requested = True
+        self.estimator = Estimator(self._estimator_config)
+        self.sensors = SensorWatch()
+        self.failsafes = Failsafes(self.params)
+        self.machine = None
+        self.home = None
+        self._gps = None
+        self._rpm = None
+        self._bad_seen = {}
+        self.say(SEVERITY_NOTICE, "Rebooting: estimator, home and modes start again")
         return None
-
-    @property
-    def mission(self) -> Sequence[MissionItem]:
-        return self._mission
 
     def snapshot(self) -> VehicleSnapshot:
         now = self._time_usec
@@ -373,6 +376,3 @@ class Vehicle:
         bucket = 1000 + round(1000 * cmd.bucket)
         return (motor, nozzle, bucket)
 
-    @property
-    def in_manual(self) -> bool:
-        return self.machine is not None and self.machine.mode in MANUAL_MODES

@@ -1,7 +1,7 @@
 """The ground-station side of MAVLink: identity, parameters, missions, commands, telemetry.
 
 Pure protocol logic on decoded pymavlink messages and injected time; the
-codec and the sockets live in `drivers/`, the asyncio glue in `service.py`.
+codec and the sockets live in `drivers/`, the asyncio shell in `autopilot/app.py`.
 """
 
 from autopilot.gcs.commands import Command, CommandHandler
@@ -9,7 +9,6 @@ from autopilot.gcs.identity import CAPABILITIES, autopilot_version, base_mode, h
 from autopilot.gcs.mission_protocol import MissionProtocol, decode_item, encode_item
 from autopilot.gcs.params_protocol import ParamsProtocol
 from autopilot.gcs.server import GcsServer
-from autopilot.gcs.service import GcsLink, GcsService
 from autopilot.gcs.telemetry import DATA_STREAMS, DEFAULT_RATES_HZ, StreamSchedule, Telemetry
 from autopilot.gcs.vehicle_api import (
     MAV_STATE_ACTIVE,
@@ -53,9 +52,7 @@ __all__ = [
     "STEERING",
     "Command",
     "CommandHandler",
-    "GcsLink",
     "GcsServer",
-    "GcsService",
     "MissionProtocol",
     "ParamsProtocol",
     "Reply",
