@@ -273,9 +273,11 @@ class Runner:
         """One receive: record what came, answer mission requests, send heartbeats."""
         gs = self._gs
         assert gs is not None
-        for msg in await gs.receive(timeout_s):
+        messages = await gs.receive(timeout_s)
+        for msg in messages:
             self._observe(msg)
-        self._poll_sim_log()
+        if not messages:  # the simulator holding still silences the telemetry
+            self._poll_sim_log()
         now = gs.time_usec
         if now >= self._next_heartbeat_usec:
             if not self._gcs_link_down(now):

@@ -258,4 +258,4 @@ def truth_csv_row(state: BoatState) -> str:
         state.vel_north_mps, state.vel_east_mps, state.rpm, state.motor_current_a,
         state.nozzle_rad, state.bucket, state.thrust_n,
     )
-    return str(state.time_usec) + "," + ",".join(repr(v) for v in values)
+    return f"{state.time_usec},{','.join(map(repr, values))}"
