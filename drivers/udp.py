@@ -191,6 +191,10 @@ class UdpEndpoint(asyncio.DatagramProtocol):
             if self._waiter is waiter:
                 self._waiter = None
 
+    def interrupt(self) -> None:
+        """Wake a pending `recv` with None now (a stop request), keeping the socket open."""
+        self._wake_with_close()
+
     def close(self) -> None:
         if self._closed:
             return

@@ -129,8 +129,9 @@ class SimLink:
         self.pauses_done = 0
 
     def stop(self) -> None:
-        """Finish after the current frame (signal handlers call this)."""
+        """Finish now: the frame in flight is abandoned (signal handlers call this)."""
         self._stop.set()
+        self.endpoint.interrupt()
 
     def resume(self) -> None:
         """Go on after a pause of `pause_at_s` (SIGUSR1 calls this)."""
@@ -184,6 +185,11 @@ class SimLink:
         return self._frames.encode(frame), last_sensor
 
     async def _run_lockstep(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Send a frame, wait for its answer; resend after `retry_s`, give up after the timeouts.
+
+        Every wait is bounded by absolute deadlines, whatever else arrives meanwhile:
+        only an answer to the frame in flight counts as the peer being alive.
+        """
         opts = self.options
         while not self._done():
             await self._pause_if_due(loop)
@@ -191,16 +197,16 @@ class SimLink:
                 return
             datagram, expected = self._step()
             self.endpoint.send(datagram)
-            waited_since = loop.time()
+            first_sent = sent = loop.time()
             while True:
-                data = await self.endpoint.recv(opts.retry_s)
+                data = await self.endpoint.recv(max(0.0, sent + opts.retry_s - loop.time()))
                 now = loop.time()
                 if data is not None and self._take_answer(data, expected, now):
                     break
                 if self._stop.is_set():
                     return
-                if data is not None:
-                    continue
+                if now < sent + opts.retry_s:
+                    continue  # something else arrived: keep waiting for this frame's answer
                 if self._answered:
                     if now - self._last_answer > opts.peer_timeout_s:
                         raise PeerSilent(
@@ -210,13 +216,14 @@ class SimLink:
                         )
                     self.stats.retries += 1
                 else:
-                    if now - waited_since > opts.startup_timeout_s:
+                    if now - first_sent > opts.startup_timeout_s:
                         raise PeerSilent(
                             f"sitl: no answer from {self.endpoint.url} "
                             f"in {opts.startup_timeout_s:g} s"
                         )
                     self.stats.startup_resends += 1
                 self.endpoint.send(datagram)
+                sent = now
 
     async def _run_realtime(self, loop: asyncio.AbstractEventLoop, started: float) -> None:
         opts = self.options
@@ -256,16 +263,21 @@ class SimLink:
             if raw.spec.msgid != HIL_ACTUATOR_CONTROLS.msgid:
                 continue
             decoded = decode_actuators(raw, self.command)
-            self._answered = True
-            self._last_answer = now
             for issue in decoded.issues:
                 self._report_once(issue.kind, f"sitl: bad actuator input: {issue.text}")
             t = decoded.command.time_usec
             if expected is None:
-                if t <= self.world.time_usec:
+                # Real time: the newest answer wins; a late or duplicated one is ignored.
+                if self.command.time_usec <= t <= self.world.time_usec:
                     self.command = decoded.command
+                    self._answered = True
+                    self._last_answer = now
+                else:
+                    self.stats.stale_answers += 1
             elif t == expected:
                 self.command = decoded.command
+                self._answered = True
+                self._last_answer = now
                 matched = True
             else:
                 self.stats.stale_answers += 1

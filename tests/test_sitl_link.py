@@ -126,9 +126,15 @@ def test_a_dropped_answer_makes_the_simulator_resend_the_frame_not_skip_it():
         return i not in dropped
 
     got, (rc, out, err) = run_answering(
-        peer, "--lockstep", "--duration", "0.3", "--retry-ms", "50", frames=11,
+        peer,
+        "--lockstep",
+        "--duration",
+        "0.3",
+        "--retry-ms",
+        "50",
+        frames=11,
         on_frame=answer_unless_dropped,
-    )  # fmt: skip
+    )
     assert rc == 0, err
     assert got[5].raw == got[6].raw  # the very same datagram again
     times = [f.sensor_times[-1] for f in got]
@@ -156,9 +162,14 @@ def test_before_the_peer_answers_the_first_frame_is_resent_until_it_does():
 def test_a_silent_peer_is_reported_and_the_simulator_exits_nonzero():
     peer = Peer()
     proc = start_sitl(
-        "--connect", f"udpout:127.0.0.1:{peer.port}", "--lockstep",
-        "--retry-ms", "50", "--peer-timeout", "0.5",
-    )  # fmt: skip
+        "--connect",
+        f"udpout:127.0.0.1:{peer.port}",
+        "--lockstep",
+        "--retry-ms",
+        "50",
+        "--peer-timeout",
+        "0.5",
+    )
     try:
         for _ in range(3):
             peer.answer(peer.receive().sensor_times[-1])
@@ -176,9 +187,14 @@ def test_a_silent_peer_is_reported_and_the_simulator_exits_nonzero():
 def test_bad_actuator_values_are_clamped_reported_once_per_kind_and_the_run_goes_on(tmp_path):
     peer = Peer()
     proc = start_sitl(
-        "--connect", f"udpout:127.0.0.1:{peer.port}", "--lockstep", "--duration", "0.3",
-        "--truth", str(tmp_path / "truth.csv"),
-    )  # fmt: skip
+        "--connect",
+        f"udpout:127.0.0.1:{peer.port}",
+        "--lockstep",
+        "--duration",
+        "0.3",
+        "--truth",
+        str(tmp_path / "truth.csv"),
+    )
     try:
         for _ in range(10):
             frame = peer.receive()
@@ -297,3 +313,38 @@ def test_a_scenario_sets_seed_duration_and_home(tmp_path):
     assert abs(truth.lat * 1e-7 - 10.0) < 1e-3 and abs(truth.lon * 1e-7 - 20.0) < 1e-3
     assert summary(out)["sim_time_s"] == pytest.approx(0.09)
     peer.close()
+
+
+def test_stale_answers_do_not_keep_a_lockstep_wait_alive():
+    """A peer that only ever answers old frames is reported, not waited on forever."""
+    peer = Peer()
+    proc = start_sitl(
+        "--connect",
+        f"udpout:127.0.0.1:{peer.port}",
+        "--lockstep",
+        "--peer-timeout",
+        "1",
+        "--retry-ms",
+        "50",
+    )
+    try:
+        first = peer.receive()
+        peer.answer(first.sensor_times[-1])
+        stale = first.sensor_times[-1]
+        peer.sock.settimeout(0.5)  # resends come every 50 ms while the simulator waits
+        replies = 0
+        while proc.poll() is None and replies < 200:
+            try:
+                peer.receive()  # the second frame and its resends
+            except TimeoutError:
+                break
+            peer.answer(stale)  # answers, but to the frame before
+            replies += 1
+        rc, _out, err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        peer.close()
+    assert rc == 1
+    assert "silent" in err and "waiting for time_usec" in err
+    assert replies < 100  # it gave up after about a second of 50 ms resends
