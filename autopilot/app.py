@@ -4,9 +4,11 @@ Time. The vehicle clock is the simulator's `time_usec`: each frame of HIL
 messages moves it, the samples are fed in time order, and a control tick
 runs whenever the clock passes the next deadline (`next += CTRL_TS`, so no
 drift). Every reply to the simulator carries the time of the frame's last
-HIL_SENSOR, which is what lockstep waits for. If the simulator falls silent
-for `sim_timeout_s` of wall time, the vehicle clock free-runs on the monotonic
-clock instead: the sensors go stale, the failsafes act, heartbeats go on.
+HIL_SENSOR, which is what lockstep waits for. Nothing runs before the first
+frame (no telemetry either: there is no time yet). If the simulator then falls
+silent for `sim_timeout_s` of wall time, the vehicle clock free-runs on the
+monotonic clock instead: the sensors go stale, the failsafes act, heartbeats
+go on.
 A simulator that comes back (its time restarted) is re-based after the
 vehicle's time so that time never goes backwards.
 
@@ -20,6 +22,8 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import json
+import os
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,6 +32,7 @@ from typing import TypeVar
 from autopilot.clock import MonotonicClock, SteppedClock
 from autopilot.config import AutopilotConfig
 from autopilot.gcs.server import GcsServer
+from autopilot.guidance.events import WaypointReached
 from autopilot.links import MavLink
 from autopilot.params import Params
 from autopilot.tlog import TlogWriter
@@ -62,7 +67,8 @@ class Autopilot:
         self.sim_encoder = Encoder(self.sysid, COMPID_AUTOPILOT)
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.log_dir = log_dir
-        self.tlog = TlogWriter(log_dir / f"jetpilot-{stamp}.tlog", self.clock)
+        # The pid keeps two autopilots started in one second with one log dir apart.
+        self.tlog = TlogWriter(log_dir / f"jetpilot-{stamp}-{os.getpid()}.tlog", self.clock)
         self.stats = RunStats()
         self.gcs_links: list[MavLink] = []
         self.sim_link: MavLink | None = None
@@ -73,6 +79,7 @@ class Autopilot:
         self._said_issue: set[str] = set()
         self._last_frame_wall = time.monotonic()
         self._free_running = False
+        self._said_waiting = False
         self._wall = MonotonicClock()
         self._free_run_from_usec = 0
         self._sim_offset_usec = 0
@@ -211,8 +218,8 @@ class Autopilot:
         events = self.vehicle.take_events()
         self._state_changed |= self.vehicle.take_changed() or bool(events)
         for event in events:
-            if type(event).__name__ == "WaypointReached":
-                self.gcs.mission_item_reached(int(getattr(event, "seq", 0)))
+            if isinstance(event, WaypointReached):
+                self.gcs.mission_item_reached(event.seq)
         for message in self.vehicle.drain_messages():
             self.gcs.say(message.severity, message.text)
         elapsed = time.perf_counter() - started
@@ -238,6 +245,18 @@ class Autopilot:
                 continue
             silent = time.monotonic() - self._last_frame_wall
             if silent < timeout:
+                continue
+            if self.stats.frames == 0:
+                # Before the first frame there is no simulated time to follow; running
+                # ahead of it would offset every later sample from the simulator's clock.
+                if not self._said_waiting:
+                    self._said_waiting = True
+                    print(
+                        f"python -m autopilot: waiting for the simulator's first frame on "
+                        f"{self.sim_link.endpoint.url}",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                 continue
             if not self._free_running:
                 self._free_running = True

@@ -91,6 +91,9 @@ def load_config(
     unknown = sorted(set(data) - {"links", "estimator", "params"})
     if unknown:
         raise ConfigError(f"{where}: {unknown[0]}: unknown section")
+    for section in ("links", "estimator", "params"):
+        if not isinstance(data.get(section, {}), dict):
+            raise ConfigError(f"{where}: {section}: must be a table")
     try:
         links_table = dict(data.get("links", {}))
         for variable, key in _ENVIRONMENT.items():

@@ -29,7 +29,7 @@ class TlogWriter:
         if unix_base_usec is None:
             unix_base_usec = time.time_ns() // 1000 - clock.now_usec()
         self._base = unix_base_usec
-        self._file = self.path.open("wb", buffering=1 << 16)
+        self._file = self.path.open("xb", buffering=1 << 16)  # never over another run's log
         self.packets = 0
 
     def write(self, packet: bytes) -> None:

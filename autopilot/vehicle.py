@@ -27,6 +27,7 @@ from autopilot.gcs.vehicle_api import (
     MAV_STATE_STANDBY,
     VehicleSnapshot,
 )
+from autopilot.guidance.events import CurrentItemChanged, MissionComplete, WaypointReached
 from autopilot.mission_items import MissionItem
 from autopilot.modes import HOLD, ManualInput, ModeMachine, VehicleOutput, mode_name
 from autopilot.params import Params
@@ -149,14 +150,12 @@ class Vehicle:
         output = machine.update(nav, fresh_rpm, time_usec)
         self.output = output
         for event in output.events:
-            seq = getattr(event, "seq", None)
-            name = type(event).__name__
-            if name == "WaypointReached":
-                self.say(SEVERITY_INFO, f"Reached waypoint #{seq}")
-            elif name == "MissionComplete":
+            if isinstance(event, WaypointReached):
+                self.say(SEVERITY_INFO, f"Reached waypoint #{event.seq}")
+            elif isinstance(event, MissionComplete):
                 self.say(SEVERITY_INFO, "Mission complete")
-            if seq is not None and name == "CurrentItemChanged":
-                self._mission_current = int(seq)
+            elif isinstance(event, CurrentItemChanged):
+                self._mission_current = event.seq
         self.command = self.failsafes.apply(output.command)
         return self.command
 
@@ -217,6 +216,8 @@ class Vehicle:
             return machine
         if not (-90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 180.0):
             return f"target {lat_deg}, {lon_deg} is not a position"
+        if speed_mps is not None and (reason := self._speed_refusal(speed_mps, 0.0)):
+            return reason
         north, east, _ = machine.navigator.frame.to_ned(lat_deg, lon_deg)
         return machine.guided_goto(self.nav(), north, east, speed_mps)
 
@@ -224,16 +225,29 @@ class Vehicle:
         machine = self._need_machine()
         if isinstance(machine, str):
             return machine
+        if reason := self._speed_refusal(speed_mps, 0.0):
+            return reason
         return machine.guided_heading(yaw_rad, speed_mps)
 
     def change_speed(self, speed_mps: float) -> str | None:
         machine = self._need_machine()
         if isinstance(machine, str):
             return machine
-        spec = self.params.spec("WP_SPEED")
-        if not (math.isfinite(speed_mps) and 0.0 < speed_mps <= spec.hi):
-            return f"speed {speed_mps} m/s outside (0, {spec.hi:g}]"
+        if reason := self._speed_refusal(speed_mps, None):
+            return reason
         machine.navigator.set_speed(speed_mps)
+        return None
+
+    def _speed_refusal(self, speed_mps: float, lowest: float | None) -> str | None:
+        """Why a commanded speed cannot be flown: WP_SPEED's range bounds every speed.
+
+        `lowest` is the smallest allowed (inclusive), None for strictly above zero.
+        """
+        hi = self.params.spec("WP_SPEED").hi
+        low_ok = speed_mps > 0.0 if lowest is None else speed_mps >= lowest
+        if not (math.isfinite(speed_mps) and low_ok and speed_mps <= hi):
+            opening = "(0" if lowest is None else f"[{lowest:g}"
+            return f"speed {speed_mps:g} m/s outside {opening}, {hi:g}]"
         return None
 
     def set_home(self, lat_deg: float | None, lon_deg: float | None) -> str | None:

@@ -171,7 +171,11 @@ def stored_count(ap: Autopilot) -> int:
 @pytest.mark.parametrize(
     ("bad_item", "result", "why"),
     [
-        (mission_item(2, HOME_LAT_DEG, HOME_LON_DEG, command=31000), 3, "not supported"),
+        (
+            mission_item(2, HOME_LAT_DEG, HOME_LON_DEG, command=31000),
+            mav.MAV_MISSION_UNSUPPORTED,
+            "not supported",
+        ),
         (mission_item(2, 95.0, HOME_LON_DEG), mav.MAV_MISSION_INVALID_PARAM5_X, "latitude"),
     ],
     ids=["command_31000", "latitude_95"],
@@ -179,7 +183,6 @@ def stored_count(ap: Autopilot) -> int:
 def test_invalid_mission_is_refused_and_the_old_one_kept(
     boat: Autopilot, bad_item: mav.MAVLink_mission_item_int_message, result: int, why: str
 ) -> None:
-    assert result == mav.MAV_MISSION_UNSUPPORTED or why == "latitude"
     ack, _ = upload(boat, square(4))
     assert ack.type == mav.MAV_MISSION_ACCEPTED
     assert stored_count(boat) == 4

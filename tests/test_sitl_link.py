@@ -240,10 +240,17 @@ def test_truth_csv_is_identical_for_the_same_seed(tmp_path):
     assert lines[1].split(",")[0] == str(step_usec)
 
 
-def test_real_time_mode_paces_frames_with_the_latest_command():
+def test_real_time_mode_paces_frames_with_the_latest_command(tmp_path):
     peer = Peer()
-    got, (rc, out, err) = run_answering(peer, "--speedup", "10", "--duration", "0.6", frames=20)
+    truth = tmp_path / "truth.csv"
+    got, (rc, out, err) = run_answering(
+        peer, "--speedup", "10", "--duration", "0.6", "--truth", str(truth), frames=20
+    )
     assert rc == 0, err
+    rows = truth.read_text().splitlines()
+    rpm = rows[0].split(",").index("rpm")
+    assert float(rows[1].split(",")[rpm]) == 0.0
+    assert float(rows[-1].split(",")[rpm]) > 1000.0  # the peer's throttle 0.5 was applied
     assert [f.sensor_times[-1] for f in got] == [30_000 * n for n in range(1, 21)]
     stats = summary(out)
     assert stats["frames"] == 20

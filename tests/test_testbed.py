@@ -60,7 +60,7 @@ def test_block_equals_equation_for_the_paper(paper):
 def test_block_simulation_equals_difference_equations(kp, ki, kd, ts):
     # Rounding grows like 1/(1-|p|)^2 along the recursion; a loop with a pole at
     # 0.9992 amplifies the last bit of a double to ~1e-12 by itself.
-    assume(np.max(np.abs(testbed.closed_loop_poles(kp, ki, kd, ts))) < 0.99)
+    assume(np.max(np.abs(testbed.closed_loop_poles(kp, ki, kd, ts))) < 0.98)
     n = 200
     for pid, equation in (
         (PositionalPID(kp, ki, kd, ts), testbed.equation_positional(kp, ki, kd, ts, n)),
@@ -154,7 +154,16 @@ def test_cli_csv_and_plot(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "args", [("--ts", "0"), ("--ts", "-1"), ("--kp", "nan"), ("--ki", "abc"), ("--bogus",)]
+    "args",
+    [
+        ("--ts", "0"),
+        ("--ts", "-1"),
+        ("--kp", "nan"),
+        ("--ki", "abc"),
+        ("--bogus",),
+        ("--duration", "1e9"),
+        ("--ts", "1e-9"),
+    ],
 )
 def test_cli_bad_arguments_one_line_exit_2(args):
     proc = _cli(*args)

@@ -72,3 +72,15 @@ def test_reboot_starts_the_estimate_and_home_again_but_not_when_armed() -> None:
     assert any("Rebooting" in m.text for m in vehicle.drain_messages())
     fly(vehicle, world, 5.0)
     assert vehicle.home is not None  # set again at the next good fix
+
+
+def test_guided_and_mission_speeds_are_bounded_by_wp_speeds_range() -> None:
+    vehicle, world = make()
+    fly(vehicle, world, 10.0)
+    lat, lon = vehicle.home or (0.0, 0.0)
+    assert vehicle.reposition(lat + 1e-4, lon, 1e38) == "speed 1e+38 m/s outside [0, 10]"
+    assert vehicle.set_guided_heading(0.0, -1.0) == "speed -1 m/s outside [0, 10]"
+    assert vehicle.change_speed(0.0) == "speed 0 m/s outside (0, 10]"
+    assert vehicle.change_speed(float("nan")) == "speed nan m/s outside (0, 10]"
+    assert vehicle.change_speed(2.0) is None
+    assert vehicle.reposition(lat + 1e-4, lon, 1.5) is None

@@ -21,6 +21,9 @@ from scipy import signal
 from autopilot.control.pid import PositionalPID, VelocityPID
 
 ANALOG_GRID_S = 1e-3  # the analog peak is searched on this grid, not only at the samples
+# Longer runs are typos, and would not fit in memory (the analog curve is on a 1 ms grid).
+MAX_SAMPLES = 1e6
+MAX_DURATION_S = 1e4
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,12 @@ def check_arguments(kp: float, ki: float, kd: float, ts: float, duration: float)
         raise ValueError(f"ts must be > 0, got {ts}")
     if duration < ts:
         raise ValueError(f"duration must be at least one sample ({ts} s), got {duration}")
+    if duration / ts > MAX_SAMPLES:
+        raise ValueError(
+            f"duration/ts must be at most {MAX_SAMPLES:.0e} samples, got {duration / ts:.3g}"
+        )
+    if duration > MAX_DURATION_S:
+        raise ValueError(f"duration must be at most {MAX_DURATION_S:g} s, got {duration:g}")
     if kd <= -1.0:
         raise ValueError(f"kd must be > -1 for the analog loop (1 + kd) s^2 to exist, got {kd}")
 
