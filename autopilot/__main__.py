@@ -43,7 +43,7 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "--actuators",
         choices=ACTUATOR_BACKENDS[:1],
-        help="actuator backend: hil (HIL_ACTUATOR_CONTROLS to the simulator)",
+        help="actuator backend: hil, HIL_ACTUATOR_CONTROLS to the simulator (the only one so far)",
     )
     parser.add_argument("--sysid", type=int, metavar="N", help="MAVLink system id (1..255)")
     parser.add_argument(
