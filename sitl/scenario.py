@@ -7,9 +7,10 @@ holds), and follows the run until the mission is complete or the scenario's
 time is up. Then both processes are stopped and the run is scored against the
 simulator's ground truth (CONTRACT.md lists the JSON keys; more are added).
 
-Deterministic: whatever the ground station changes, it changes while the
-simulator holds still (`--pause-at`, resumed by SIGUSR1), and each change is
-confirmed before the world moves on. The run therefore does not depend on the
+Deterministic: whatever the ground station changes (the mission upload at
+0.3 s, arming and the mode at `auto_start_s`, guided steps), it changes while
+the simulator holds still (`--pause-at`, resumed by SIGUSR1), and each change
+is confirmed before the world moves on. The run therefore does not depend on the
 speed of the machine: the same scenario and seed give the same truth, byte for
 byte. Ground-station heartbeats go out once per second of the vehicle's time
 and stop during a `gcs_link_loss` fault; without such a fault the GCS
@@ -82,8 +83,14 @@ class Observed:
 
 
 class Runner:
-    def __init__(self, path: Path, scenario: Scenario, plan: Plan, work_dir: Path,
-                 extra_params: Sequence[str] = ()) -> None:  # fmt: skip
+    def __init__(
+        self,
+        path: Path,
+        scenario: Scenario,
+        plan: Plan,
+        work_dir: Path,
+        extra_params: Sequence[str] = (),
+    ) -> None:
         self.path = path
         self.scenario = scenario
         self.plan = plan
@@ -103,6 +110,7 @@ class Runner:
         self._autopilot: Process | None = None
         self._sim_log_offset = 0
         self._pauses_seen = 0
+        self._resumes = 0
         self._next_heartbeat_usec = 0
 
     # --- the run -------------------------------------------------------------------------------
@@ -117,18 +125,38 @@ class Runner:
         param_args = [arg for p in self.params for arg in ("--param", p)]
         self._autopilot = Process(
             "autopilot",
-            ["-m", "autopilot", "--sim", f"udpin:127.0.0.1:{sim_port}",
-             "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--log-dir", str(log_dir), *param_args],
+            [
+                "-m",
+                "autopilot",
+                "--sim",
+                f"udpin:127.0.0.1:{sim_port}",
+                "--gcs",
+                f"udpout:127.0.0.1:{gcs_port}",
+                "--log-dir",
+                str(log_dir),
+                *param_args,
+            ],
             self.work_dir / "autopilot.out",
-        )  # fmt: skip
+        )
         pause_args = [arg for t in self.plan.pause_times_s for arg in ("--pause-at", repr(t))]
         self._sim = Process(
             "sitl",
-            ["-m", "sitl", "--lockstep", "--connect", f"udpout:127.0.0.1:{sim_port}",
-             "--scenario", str(self.path), "--truth", str(truth_path),
-             "--duration", repr(duration), *pause_args],
+            [
+                "-m",
+                "sitl",
+                "--lockstep",
+                "--connect",
+                f"udpout:127.0.0.1:{sim_port}",
+                "--scenario",
+                str(self.path),
+                "--truth",
+                str(truth_path),
+                "--duration",
+                repr(duration),
+                *pause_args,
+            ],
             self.work_dir / "sitl.out",
-        )  # fmt: skip
+        )
         wall_start = time.monotonic()
         try:
             await self._fly()
@@ -146,17 +174,21 @@ class Runner:
     async def _fly(self) -> None:
         plan = self.plan
         if self.items:
-            await self._until(lambda: self._gs is not None and self._gs.heartbeat is not None,
-                              "no heartbeat from the autopilot")  # fmt: skip
+            await self._next_pause()  # at UPLOAD_AT_S
+            await self._until(
+                lambda: self._gs is not None and self._gs.heartbeat is not None,
+                "no heartbeat from the autopilot",
+            )
             await self._upload()
-        await self._wait_pause(1)
+            self._resume()
+        await self._next_pause()  # at auto_start_s
         await self._engage()
         steps = list(plan.guided)
         while steps and steps[0].at_s <= plan.auto_start_s:
             await self._guided(steps.pop(0))
         self._resume()
         for step in steps:
-            await self._wait_pause(self._pauses_seen + 1)
+            await self._next_pause()
             await self._guided(step)
             self._resume()
         if not self.items:
@@ -168,8 +200,9 @@ class Runner:
         complete = self.observed.complete_usec
         if plan.hold_after_s > 0 and complete is not None:
             hold_until = complete + round(plan.hold_after_s * 1e6)
-            await self._until(lambda: self._gs is not None and self._gs.time_usec >= hold_until,
-                              None)  # fmt: skip
+            await self._until(
+                lambda: self._gs is not None and self._gs.time_usec >= hold_until, None
+            )
 
     async def _upload(self) -> None:
         gs = self._gs
@@ -242,11 +275,13 @@ class Runner:
             if time.monotonic() > deadline:
                 raise RunFailed(f"{what}: no answer in {STEP_TIMEOUT_S:g} s")
 
-    async def _wait_pause(self, count: int) -> None:
-        await self._until(lambda: self._pauses_seen >= count, "the simulator did not pause")
+    async def _next_pause(self) -> None:
+        """Until the simulator holds still at its next pause time."""
+        await self._until(lambda: self._pauses_seen > self._resumes, "the simulator did not pause")
 
     def _resume(self) -> None:
         assert self._sim is not None
+        self._resumes += 1
         self._sim.popen.send_signal(signal.SIGUSR1)
 
     async def _until(self, condition: Any, timeout_reason: str | None) -> None:

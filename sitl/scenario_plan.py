@@ -43,6 +43,9 @@ TOP_LEVEL_KEYS = {
     "mission", "guided", "params", "auto_start_s", "hold_after_s",
 }  # fmt: skip
 DEFAULT_AUTO_START_S = 15.0
+# The mission goes up while the world holds still here: the autopilot's request
+# timeouts run on simulated time, which would race a wall-clock ground station.
+UPLOAD_AT_S = 0.3
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,8 @@ class Plan:
     def pause_times_s(self) -> tuple[float, ...]:
         """When the simulator holds still for the ground station to act."""
         times = {self.auto_start_s, *(step.at_s for step in self.guided)}
+        if self.waypoints:
+            times.add(UPLOAD_AT_S)
         return tuple(sorted(times))
 
 
@@ -140,7 +145,7 @@ def load_plan(path: str | Path) -> Plan:
         for name, value in params_table.items()
     )
     auto_start = _number(
-        data.get("auto_start_s", DEFAULT_AUTO_START_S), f"{path}: auto_start_s", 0.1
+        data.get("auto_start_s", DEFAULT_AUTO_START_S), f"{path}: auto_start_s", 1.0
     )
     if any(step.at_s < auto_start for step in guided):
         raise ConfigError(f"{path}: guided: every at_s must be >= auto_start_s ({auto_start:g})")
