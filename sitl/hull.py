@@ -207,43 +207,131 @@ class BoatModel:
         lift_n = -lift_k
         fx_m, fy_m, n_m = fx_e * inv_mu, fy_e * inv_mv, n_e * inv_mr
 
-        def deriv(psi: float, u: float, v: float, r: float, w: float, jx: float,
-                  jy: float) -> tuple[float, float, float, float, float, float]:
-            c, sn = cos(psi), sin(psi)
-            uc = c * cn + sn * ce
-            vc = c * ce - sn * cn
-            ur, vr = u - uc, v - vc
-            q = cq * w
-            if ur > 0.0:
-                thrust = q * (q * inv_a - ur)
-                aur = ur
-            else:
-                thrust = q * q * inv_a
-                aur = -ur
-            avr = vr if vr > 0.0 else -vr
-            ar = r if r > 0.0 else -r
-            fy = thrust * jy
-            lift = lift_n * aur * (vr + lift_x * r)
-            return (
-                c * u - sn * v,
-                sn * u + c * v,
-                (thrust * jx + mv * vr * r - (du + duu * aur) * ur) * inv_mu + fx_m + r * vc,
-                (fy - mu * ur * r - (dv + dvv * avr) * vr + lift) * inv_mv + fy_m - r * uc,
-                (x_jet * fy - munk * ur * vr - (dr_l + drr * ar) * r + lift_x * lift) * inv_mr
-                + n_m,
-                drive - m_lin * w - m_coul * tanh(w * inv_smooth) - m_load * w * abs(w),
-            )
-
-        n1, e1, u1, v1, r1, w1 = deriv(psi, u, v, r, w, jx1, jy1)
+        # The derivative is written out once per RK4 stage: a nested function cost a call,
+        # a tuple and its unpacking per stage, a third of the step.
+        # stage 1
+        ps = psi
+        us = u
+        vs = v
+        rs = r
+        ws = w
+        c = cos(ps)
+        sn = sin(ps)
+        uc = c * cn + sn * ce
+        vc = c * ce - sn * cn
+        ur = us - uc
+        vr = vs - vc
+        q = cq * ws
+        if ur > 0.0:
+            thrust = q * (q * inv_a - ur)
+            aur = ur
+        else:
+            thrust = q * q * inv_a
+            aur = -ur
+        fy = thrust * jy1
+        lift = lift_n * aur * (vr + lift_x * rs)
+        n1 = c * us - sn * vs
+        e1 = sn * us + c * vs
+        u1 = (thrust * jx1 + mv * vr * rs - (du + duu * aur) * ur) * inv_mu + fx_m + rs * vc
+        v1 = ((fy - mu * ur * rs - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr + lift) * inv_mv
+              + fy_m - rs * uc)
+        r1 = ((x_jet * fy - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
+               + lift_x * lift) * inv_mr + n_m)
+        w1 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
+              - m_load * ws * (ws if ws > 0.0 else -ws))
         ra = r + h * r1  # yaw rate at stage 2
-        n2, e2, u2, v2, r2, w2 = deriv(psi + h * r, u + h * u1, v + h * v1, ra, w + h * w1,
-                                       jx2, jy2)
-        rb = r + h * r2  # yaw rate at stage 3
-        n3, e3, u3, v3, r3, w3 = deriv(psi + h * ra, u + h * u2, v + h * v2, rb, w + h * w2,
-                                       jx2, jy2)
-        rc = r + dt * r3  # yaw rate at stage 4
-        n4, e4, u4, v4, r4, w4 = deriv(psi + dt * rb, u + dt * u3, v + dt * v3, rc,
-                                       w + dt * w3, jx4, jy4)
+        # stage 2
+        ps = psi + h * r
+        us = u + h * u1
+        vs = v + h * v1
+        rs = ra
+        ws = w + h * w1
+        c = cos(ps)
+        sn = sin(ps)
+        uc = c * cn + sn * ce
+        vc = c * ce - sn * cn
+        ur = us - uc
+        vr = vs - vc
+        q = cq * ws
+        if ur > 0.0:
+            thrust = q * (q * inv_a - ur)
+            aur = ur
+        else:
+            thrust = q * q * inv_a
+            aur = -ur
+        fy = thrust * jy2
+        lift = lift_n * aur * (vr + lift_x * rs)
+        n2 = c * us - sn * vs
+        e2 = sn * us + c * vs
+        u2 = (thrust * jx2 + mv * vr * rs - (du + duu * aur) * ur) * inv_mu + fx_m + rs * vc
+        v2 = ((fy - mu * ur * rs - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr + lift) * inv_mv
+              + fy_m - rs * uc)
+        r2 = ((x_jet * fy - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
+               + lift_x * lift) * inv_mr + n_m)
+        w2 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
+              - m_load * ws * (ws if ws > 0.0 else -ws))
+        rb = r + h * r2
+        # stage 3
+        ps = psi + h * ra
+        us = u + h * u2
+        vs = v + h * v2
+        rs = rb
+        ws = w + h * w2
+        c = cos(ps)
+        sn = sin(ps)
+        uc = c * cn + sn * ce
+        vc = c * ce - sn * cn
+        ur = us - uc
+        vr = vs - vc
+        q = cq * ws
+        if ur > 0.0:
+            thrust = q * (q * inv_a - ur)
+            aur = ur
+        else:
+            thrust = q * q * inv_a
+            aur = -ur
+        fy = thrust * jy2
+        lift = lift_n * aur * (vr + lift_x * rs)
+        n3 = c * us - sn * vs
+        e3 = sn * us + c * vs
+        u3 = (thrust * jx2 + mv * vr * rs - (du + duu * aur) * ur) * inv_mu + fx_m + rs * vc
+        v3 = ((fy - mu * ur * rs - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr + lift) * inv_mv
+              + fy_m - rs * uc)
+        r3 = ((x_jet * fy - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
+               + lift_x * lift) * inv_mr + n_m)
+        w3 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
+              - m_load * ws * (ws if ws > 0.0 else -ws))
+        rc = r + dt * r3
+        # stage 4
+        ps = psi + dt * rb
+        us = u + dt * u3
+        vs = v + dt * v3
+        rs = rc
+        ws = w + dt * w3
+        c = cos(ps)
+        sn = sin(ps)
+        uc = c * cn + sn * ce
+        vc = c * ce - sn * cn
+        ur = us - uc
+        vr = vs - vc
+        q = cq * ws
+        if ur > 0.0:
+            thrust = q * (q * inv_a - ur)
+            aur = ur
+        else:
+            thrust = q * q * inv_a
+            aur = -ur
+        fy = thrust * jy4
+        lift = lift_n * aur * (vr + lift_x * rs)
+        n4 = c * us - sn * vs
+        e4 = sn * us + c * vs
+        u4 = (thrust * jx4 + mv * vr * rs - (du + duu * aur) * ur) * inv_mu + fx_m + rs * vc
+        v4 = ((fy - mu * ur * rs - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr + lift) * inv_mv
+              + fy_m - rs * uc)
+        r4 = ((x_jet * fy - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
+               + lift_x * lift) * inv_mr + n_m)
+        w4 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
+              - m_load * ws * (ws if ws > 0.0 else -ws))
         sixth = dt / 6.0
         du_step = sixth * (u1 + 2.0 * (u2 + u3) + u4)
         dv_step = sixth * (v1 + 2.0 * (v2 + v3) + v4)

@@ -147,8 +147,7 @@ class World:
                 f"duration_usec must be a positive multiple of the IMU period "
                 f"{self.imu_period_usec} us, got {duration_usec}"
             )
-        command = _clamped(command)
-        throttle, nozzle_cmd, bucket_cmd = command.throttle, command.nozzle, command.bucket
+        throttle, nozzle_cmd, bucket_cmd = _clamped(command)
         imu: list[ImuSample] = []
         mag: list[MagSample] = []
         gps: list[GpsFix] = []
@@ -156,7 +155,10 @@ class World:
         step, period, steps_per_imu = self.step_usec, self.imu_period_usec, self.steps_per_imu
         dt = step * 1e-6
         integrate, forcing_at = self.integrate, self.environment.forcing_at
-        imu_sensor, gps_sensor = self.imu, self.gps
+        imu_sample, mag_sample = self.imu.sample, self.mag.sample
+        rpm_sample = self.rpm_sensor.sample
+        gps_record, gps_sample = self.gps.record, self.gps.sample
+        imu_append, mag_append, rpm_append = imu.append, mag.append, rpm.append
         imu_out, mag_out, gps_out = (self.outages["imu_outage"], self.outages["mag_outage"],
                                      self.outages["gps_outage"])
         mag_every, gps_every, rpm_every = self.mag_every, self.gps_every, self.rpm_every
@@ -178,18 +180,18 @@ class World:
                     on_step(BoatState(t, north, east, psi, u, v, r, ud, vd, w, i, nozzle,
                                       bucket, thrust))
             tick = t // period
-            c, s = cos(psi), sin(psi)
-            gps_sensor.record(north, east, c * u - s * v, s * u + c * v)
-            imu.append(imu_sensor.sample(t, u, v, r, ud, vd,
-                                         not imu_out or not _within(imu_out, t)))
+            c = cos(psi)
+            s = sin(psi)
+            gps_record(north, east, c * u - s * v, s * u + c * v)
+            imu_append(imu_sample(t, u, v, r, ud, vd, not imu_out or not _within(imu_out, t)))
             if tick % mag_every == 0 and (not mag_out or not _within(mag_out, t)):
-                mag.append(self.mag.sample(t, c, s))
+                mag_append(mag_sample(t, c, s))
             if tick % gps_every == 0:
-                fix = gps_sensor.sample(t, not gps_out or not _within(gps_out, t))
+                fix = gps_sample(t, not gps_out or not _within(gps_out, t))
                 if fix is not None:
                     gps.append(fix)
             if tick % rpm_every == 0:
-                rpm.append(self.rpm_sensor.sample(t, w * RPM_PER_RADPS))
+                rpm_append(rpm_sample(t, w * RPM_PER_RADPS))
         self._truth = (t, north, east, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust)
         self._state = None
         lat, lon, alt = self.local.to_geodetic(north, east)
@@ -227,17 +229,14 @@ def _fields(s: BoatState) -> tuple[int, float, float, float, float, float, float
             s.bucket, s.thrust_n)
 
 
-def _clamped(command: ActuatorCommand) -> ActuatorCommand:
-    """The command within the actuators' travel; a non-finite value is a caller's bug."""
-    values = (command.throttle, command.nozzle, command.bucket)
-    if not all(math.isfinite(v) for v in values):
+def _clamped(command: ActuatorCommand) -> tuple[float, float, float]:
+    """(throttle, nozzle, bucket) within the actuators' travel; a non-finite one is a bug."""
+    throttle, nozzle, bucket = command.throttle, command.nozzle, command.bucket
+    isfinite = math.isfinite
+    if not (isfinite(throttle) and isfinite(nozzle) and isfinite(bucket)):
         raise ValueError(f"actuator command must be finite, got {command}")
-    throttle = min(max(command.throttle, 0.0), 1.0)
-    nozzle = min(max(command.nozzle, -1.0), 1.0)
-    bucket = min(max(command.bucket, 0.0), 1.0)
-    if (throttle, nozzle, bucket) == values:
-        return command
-    return ActuatorCommand(command.time_usec, throttle, nozzle, bucket)
+    return (min(max(throttle, 0.0), 1.0), min(max(nozzle, -1.0), 1.0),
+            min(max(bucket, 0.0), 1.0))
 
 
 TRUTH_COLUMNS = (
