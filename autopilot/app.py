@@ -301,9 +301,8 @@ class Autopilot:
         self._state_changed = False
         self._flush_vehicle_messages()
         for index, messages in self.gcs.tick(self._now_s()).items():
-            link = self.gcs_links[index]
-            for msg in messages:
-                link.send(msg)
+            if messages:
+                self.gcs_links[index].send_all(messages)
 
     def _say_once(self, kind: str, text: str) -> None:
         if kind not in self._said_issue:

@@ -7,12 +7,14 @@ messages: what a message means is decided by `GcsServer` and `Vehicle`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from drivers.mavlink import Encoder, MAVLinkMessage, Parser, RawPacket
 from drivers.udp import UdpEndpoint
 
 LogSink = Callable[[bytes], None]
+# Under a 1500-byte Ethernet MTU with IP and UDP headers: batches never fragment.
+DATAGRAM_BYTES = 1400
 
 
 class MavLink:
@@ -29,6 +31,27 @@ class MavLink:
         packet = self._encoder.encode(msg)
         self._log(packet)
         self.endpoint.send(packet)
+
+    def send_all(self, messages: Sequence[MAVLinkMessage]) -> None:
+        """Several messages in as few datagrams as fit under `DATAGRAM_BYTES` each.
+
+        A datagram costs a system call and a wake-up of the peer whatever its size,
+        and every MAVLink receiver parses all the packets of a datagram.
+        """
+        encode = self._encoder.encode
+        log = self._log
+        batch: list[bytes] = []
+        size = 0
+        for msg in messages:
+            packet = encode(msg)
+            log(packet)
+            if batch and size + len(packet) > DATAGRAM_BYTES:
+                self.endpoint.send(b"".join(batch))
+                batch, size = [], 0
+            batch.append(packet)
+            size += len(packet)
+        if batch:
+            self.endpoint.send(b"".join(batch))
 
     def send_packet(self, packet: bytes) -> None:
         self._log(packet)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Any
 
 from drivers.mavlink.codec import Encoder, RawPacket
 from drivers.mavlink.specs import spec
@@ -162,20 +163,30 @@ def decode_sensor(raw: RawPacket) -> SensorDecode:
         if _finite(accel) and _finite(gyro):
             imu = ImuSample(t, accel, gyro)
         else:
-            text = f"HIL_SENSOR at {t} us: non-finite accel/gyro {accel} {gyro}"
-            issues.append(Issue("imu_nonfinite", text))
+            issues.append(_imu_nonfinite(v))
     elif bits & IMU_BITS:
-        text = f"HIL_SENSOR at {t} us: fields_updated 0x{bits:x} lacks accel or gyro bits"
-        issues.append(Issue("imu_partial", text))
+        issues.append(_imu_partial(t, bits))
     if bits & MAG_BITS == MAG_BITS:
         field_gauss = (v[7], v[8], v[9])
         if _finite(field_gauss):
             mag = MagSample(t, field_gauss)
         else:
-            issues.append(
-                Issue("mag_nonfinite", f"HIL_SENSOR at {t} us: non-finite mag {field_gauss}")
-            )
+            issues.append(_mag_nonfinite(v))
     return SensorDecode(t, imu, mag, tuple(issues))
+
+
+def _imu_nonfinite(v: tuple[Any, ...]) -> Issue:
+    text = f"HIL_SENSOR at {v[0]} us: non-finite accel/gyro {v[1:4]} {v[4:7]}"
+    return Issue("imu_nonfinite", text)
+
+
+def _imu_partial(t: int, bits: int) -> Issue:
+    text = f"HIL_SENSOR at {t} us: fields_updated 0x{bits:x} lacks accel or gyro bits"
+    return Issue("imu_partial", text)
+
+
+def _mag_nonfinite(v: tuple[Any, ...]) -> Issue:
+    return Issue("mag_nonfinite", f"HIL_SENSOR at {v[0]} us: non-finite mag {v[7:10]}")
 
 
 def decode_gps(raw: RawPacket) -> GpsFix:
@@ -287,24 +298,47 @@ class HilFrame:
 def decode_frame(packets: Iterable[RawPacket]) -> HilFrame:
     """Sensor samples of a simulator datagram; RPM is dated by the last HIL message before it."""
     frame = HilFrame()
+    sensors, imus, mags, issues = frame.sensors, frame.imu, frame.mag, frame.issues
     last_time = 0
+    # decode_sensor inlined: a frame holds several HIL_SENSOR and this runs once per frame.
+    sensor_id, unpack_sensor = HIL_SENSOR.msgid, HIL_SENSOR.payload.unpack
+    isfinite = math.isfinite
     for raw in packets:
         msgid = raw.spec.msgid
-        if msgid == HIL_SENSOR.msgid:
-            s = decode_sensor(raw)
-            frame.sensors.append(s)
-            last_time = s.time_usec
-            if s.imu is not None:
-                frame.imu.append(s.imu)
-            if s.mag is not None:
-                frame.mag.append(s.mag)
-            frame.issues.extend(s.issues)
+        if msgid == sensor_id:
+            v = unpack_sensor(raw.payload)
+            t, bits = v[0], v[14]
+            imu = mag = None
+            if bits & IMU_BITS == IMU_BITS:
+                if (
+                    isfinite(v[1]) and isfinite(v[2]) and isfinite(v[3])
+                    and isfinite(v[4]) and isfinite(v[5]) and isfinite(v[6])
+                ):  # fmt: skip
+                    imu = ImuSample(t, (v[1], v[2], v[3]), (v[4], v[5], v[6]))
+                    imus.append(imu)
+                    sensor_issues: tuple[Issue, ...] = ()
+                else:
+                    sensor_issues = (_imu_nonfinite(v),)
+            elif bits & IMU_BITS:
+                sensor_issues = (_imu_partial(t, bits),)
+            else:
+                sensor_issues = ()
+            if bits & MAG_BITS == MAG_BITS:
+                if isfinite(v[7]) and isfinite(v[8]) and isfinite(v[9]):
+                    mag = MagSample(t, (v[7], v[8], v[9]))
+                    mags.append(mag)
+                else:
+                    sensor_issues += (_mag_nonfinite(v),)
+            sensors.append(SensorDecode(t, imu, mag, sensor_issues))
+            if sensor_issues:
+                issues.extend(sensor_issues)
+            last_time = t
         elif msgid == HIL_GPS.msgid:
             frame.gps.append(decode_gps(raw))
         elif msgid == RPM.msgid:
             rpm = decode_rpm(raw, last_time)
             if rpm is None:
-                frame.issues.append(Issue("rpm_nonfinite", "non-finite RPM ignored"))
+                issues.append(Issue("rpm_nonfinite", "non-finite RPM ignored"))
             else:
                 frame.rpm.append(rpm)
         elif msgid == HIL_STATE_QUATERNION.msgid:

@@ -154,3 +154,17 @@ def test_udp_endpoints_talk_and_udpin_replies_to_the_last_peer():
         assert server.closed
 
     asyncio.run(asyncio.wait_for(scenario(), 10.0))
+
+
+def test_encode_of_every_message_object_is_byte_identical_to_pymavlink():
+    # The fast path covers messages without arrays or strings; the others go through pymavlink.
+    enc = Encoder(5, 6)
+    ref = dialect.MAVLink(None, 5, 6)
+    for spec in SPECS.values():
+        msg = _sample_message(spec)
+        ours = enc.encode(msg)
+        theirs = msg.pack(ref)
+        ref.seq = (ref.seq + 1) % 256
+        assert ours == theirs, spec.name
+    battery = dialect.MAVLink_battery_status_message(0, 0, 0, 2500, [4000] * 10, -1, -1, -1, 80)
+    assert bytes(Parser().feed(enc.encode(battery))[0].get_msgbuf())[7:10] == b"\x93\x00\x00"

@@ -65,6 +65,9 @@ class StreamSchedule:
             msg_id: 1.0 / hz for msg_id, hz in DEFAULT_RATES_HZ.items()
         }
         self._next: dict[int, float] = dict.fromkeys(self._interval, start)
+        # The shell asks for next_due after every simulator frame; the timetable changes
+        # only when a message is sent or a rate is set, so the answer is kept until then.
+        self._next_due: float | None = None
 
     def streams(self, msg_id: int) -> bool:
         return msg_id in self._interval
@@ -76,6 +79,7 @@ class StreamSchedule:
         """SET_MESSAGE_INTERVAL semantics: -1 disables, 0 restores the default."""
         if msg_id not in self._interval:
             return f"message {msg_id} is not streamed"
+        self._next_due = None
         if interval_us == -1:
             self._interval[msg_id] = None
         elif interval_us == 0:
@@ -96,6 +100,7 @@ class StreamSchedule:
             return f"data stream {stream_id} has no messages here"
         if start and rate_hz <= 0:
             return None
+        self._next_due = None
         for msg_id in msg_ids:
             if start:
                 self._set(msg_id, 1.0 / rate_hz, now)
@@ -106,15 +111,19 @@ class StreamSchedule:
     def send_now(self, msg_id: int, now: float) -> None:
         """Make a message due at `now` (heartbeat after a mode change); its rate resumes here."""
         self._next[msg_id] = now
+        self._next_due = None
 
     def next_due(self) -> float:
         """When the next enabled message falls due (inf when none is enabled)."""
-        times = [t for msg_id, t in self._next.items() if self._interval[msg_id] is not None]
-        return min(times, default=math.inf) - _SLACK_S
+        if self._next_due is None:
+            times = [t for msg_id, t in self._next.items() if self._interval[msg_id] is not None]
+            self._next_due = min(times, default=math.inf) - _SLACK_S
+        return self._next_due
 
     def due(self, now: float) -> list[int]:
         """The ids of the messages due at `now`, each at most once, advancing their deadlines."""
         ready = []
+        self._next_due = None
         for msg_id, interval in self._interval.items():
             if interval is None or now + _SLACK_S < self._next[msg_id]:
                 continue
@@ -124,6 +133,7 @@ class StreamSchedule:
         return ready
 
     def _set(self, msg_id: int, interval: float, now: float) -> None:
+        self._next_due = None
         was = self._interval[msg_id]
         self._interval[msg_id] = interval
         if was is None or self._next[msg_id] > now + interval:

@@ -30,6 +30,11 @@ _CRC = struct.Struct("<H")
 _SIGNATURE_LEN = 13
 _IFLAG_SIGNED = 0x01
 _crc = crc16.mcrf4xx
+_unpack_header = HEADER_V2.unpack_from
+_unpack_crc = _CRC.unpack_from
+# By class, not `msg.id`: some messages (BATTERY_STATUS) have a field named `id`.
+_SPECS_BY_CLASS = {spec.msg_class: spec for spec in SPECS.values()}
+_CRC_EXTRA_BYTES = {msgid: bytes((spec.crc_extra,)) for msgid, spec in SPECS.items()}
 
 # Reasons a packet is dropped, the keys of ParseStats.bad.
 BAD_PREFIX = "bad_prefix"  # bytes that do not start a packet
@@ -92,7 +97,14 @@ class Encoder:
         return int(self.mav.seq)
 
     def encode(self, msg: MAVLinkMessage) -> bytes:
-        """Any pymavlink message object, signed if the link signs."""
+        """Any pymavlink message object, signed if the link signs.
+
+        Unsigned messages without arrays or strings (all the streamed telemetry) take
+        the fast path: the same bytes as pymavlink's `msg.pack` at a fraction of its cost.
+        """
+        spec = _SPECS_BY_CLASS.get(type(msg))
+        if spec is not None and spec.simple and not self.mav.signing.sign_outgoing:
+            return self.pack(spec, spec.wire_values(msg))
         buf: bytes = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) & 0xFF
         self.packets += 1
@@ -157,6 +169,13 @@ class Parser:
             data = self._tail + data
             self._tail = b""
         out: list[RawPacket] = []
+        # Hoisted out of the loop: this runs for every packet of every simulator frame.
+        specs_get = SPECS.get
+        crc = _crc
+        unpack_header = _unpack_header
+        unpack_crc = _unpack_crc
+        extra_bytes = _CRC_EXTRA_BYTES
+        checks_signature = self.mav.signing.secret_key is not None
         n = len(data)
         i = 0
         while i < n:
@@ -174,9 +193,10 @@ class Parser:
             if i + _HEADER_LEN > n:
                 i = self._truncated(data, i, out)
                 break
-            _m, mlen, iflags, _cflags, seq, sysid, compid, lo, hi = HEADER_V2.unpack_from(data, i)
+            _m, mlen, iflags, _cflags, seq, sysid, compid, lo, hi = unpack_header(data, i)
             signed = iflags & _IFLAG_SIGNED
-            end = i + _HEADER_LEN + mlen + 2 + (_SIGNATURE_LEN if signed else 0)
+            crc_end = i + _HEADER_LEN + mlen
+            end = crc_end + 2 + (_SIGNATURE_LEN if signed else 0)
             if end > n:
                 i = self._truncated(data, i, out)
                 break
@@ -185,32 +205,29 @@ class Parser:
                 i = end
                 continue
             msgid = lo | hi << 16
-            spec = SPECS.get(msgid)
+            spec = specs_get(msgid)
             if spec is None:
                 stats.count(UNKNOWN_ID, f"message id {msgid} is not in the ardupilotmega dialect")
                 i = end
                 continue
-            crc_end = i + _HEADER_LEN + mlen
-            if (
-                _crc(data[i + 1 : crc_end] + bytes((spec.crc_extra,)))
-                != _CRC.unpack_from(data, crc_end)[0]
-            ):
+            if crc(data[i + 1 : crc_end] + extra_bytes[msgid]) != unpack_crc(data, crc_end)[0]:
                 stats.count(BAD_CRC, f"bad CRC on a {spec.name} packet")
                 i = end
                 continue
             buf = data[i:end]
-            if self.mav.signing.secret_key is not None and not self._signature_ok(buf):
+            if checks_signature and not self._signature_ok(buf):
                 stats.count(BAD_SIGNATURE, f"bad or missing signature on a {spec.name} packet")
                 i = end
                 continue
             payload = data[i + _HEADER_LEN : crc_end]
-            if mlen < spec.size:
-                payload += bytes(spec.size - mlen)
-            elif mlen > spec.size:
-                payload = payload[: spec.size]  # fields from a newer dialect we do not know
+            size = spec.payload.size
+            if mlen < size:
+                payload += bytes(size - mlen)
+            elif mlen > size:
+                payload = payload[:size]  # fields from a newer dialect we do not know
             out.append(RawPacket(spec, seq, sysid, compid, payload, buf, bool(signed)))
-            stats.packets += 1
             i = end
+        stats.packets += len(out)
         return out
 
     def _truncated(self, data: bytes, i: int, out: list[RawPacket]) -> int:

@@ -10,7 +10,9 @@ does not change between packets once, so packing and unpacking a message is one
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
+from operator import attrgetter
 from typing import Any, TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as dialect
@@ -37,6 +39,7 @@ class MessageSpec:
     bytes_args: tuple[int, ...]  # constructor arguments that are char arrays
     simple: bool  # no arrays and no strings: the unpacked tuple reorders directly
     order: tuple[int, ...]  # for simple messages: constructor argument i is unpacked[order[i]]
+    wire_values: Callable[[Any], tuple[Any, ...]]  # a simple message object's fields, wire order
 
     @property
     def size(self) -> int:
@@ -67,6 +70,9 @@ def _build(msg_class: type[Any]) -> MessageSpec:
     }
     bytes_args = tuple(i for i, j in enumerate(msg_class.orders) if j in char_wire)
     simple = not bytes_args and all(n == 1 for n in lengths)
+    names = list(msg_class.ordered_fieldnames)
+    # attrgetter of one name returns the bare value, of several a tuple.
+    getter = attrgetter(*names) if len(names) > 1 else lambda m, n=names[0]: (getattr(m, n),)
     return MessageSpec(
         msgid=msg_class.id,
         name=msg_class.msgname,
@@ -77,6 +83,7 @@ def _build(msg_class: type[Any]) -> MessageSpec:
         bytes_args=bytes_args,
         simple=simple,
         order=tuple(start for start, _count in args),
+        wire_values=getter,
     )
 
 
