@@ -101,7 +101,9 @@ class Autopilot:
             self.gcs.add_link(index, self._now_s())
         if sim_url is not None:
             endpoint = await UdpEndpoint.open(sim_url)
-            self.sim_link = MavLink("sim", endpoint, self.sim_encoder, self.tlog.write)
+            self.sim_link = MavLink(
+                "sim", endpoint, self.sim_encoder, self.tlog.write, self.tlog.write_all
+            )
 
     async def run(self, stop: asyncio.Event) -> None:
         try:

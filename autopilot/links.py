@@ -20,12 +20,21 @@ DATAGRAM_BYTES = 1400
 class MavLink:
     """One MAVLink 2 link over UDP, logging every packet both ways."""
 
-    def __init__(self, name: str, endpoint: UdpEndpoint, encoder: Encoder, log: LogSink) -> None:
+    def __init__(
+        self,
+        name: str,
+        endpoint: UdpEndpoint,
+        encoder: Encoder,
+        log: LogSink,
+        log_all: Callable[[Sequence[bytes]], None] | None = None,
+    ) -> None:
+        """`log_all`, when given, logs the packets of one datagram in one call."""
         self.name = name
         self.endpoint = endpoint
         self.parser = Parser()
         self._encoder = encoder
         self._log = log
+        self._log_all = log_all
 
     def send(self, msg: MAVLinkMessage) -> None:
         packet = self._encoder.encode(msg)
@@ -65,8 +74,11 @@ class MavLink:
 
     def decode_raw(self, datagram: bytes) -> list[RawPacket]:
         packets = self.parser.feed_raw(datagram)
-        for raw in packets:
-            self._log(raw.buf)
+        if self._log_all is not None:
+            self._log_all([raw.buf for raw in packets])
+        else:
+            for raw in packets:
+                self._log(raw.buf)
         return packets
 
     @property

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import struct
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
 
@@ -35,6 +36,12 @@ class TlogWriter:
     def write(self, packet: bytes) -> None:
         self._file.write(_STAMP.pack(self._base + self._clock.now_usec()) + packet)
         self.packets += 1
+
+    def write_all(self, packets: Sequence[bytes]) -> None:
+        """Packets that arrived together (one datagram): one time stamp, one buffered write."""
+        stamp = _STAMP.pack(self._base + self._clock.now_usec())
+        self._file.write(b"".join([stamp + packet for packet in packets]))
+        self.packets += len(packets)
 
     def flush(self) -> None:
         if not self._file.closed:

@@ -37,3 +37,17 @@ def test_tlog_is_read_by_pymavlink_with_clock_timestamps(tmp_path):
         stamps.append(msg._timestamp)
         assert msg.type == 11
     assert stamps == pytest.approx([base / 1e6, base / 1e6 + 1, base / 1e6 + 2])
+
+
+def test_tlog_write_all_is_the_same_file_as_writing_each_packet(tmp_path):
+    clock = SteppedClock()
+    clock.advance_to(5_000)
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    packets = [mav.heartbeat_encode(11, 3, 0, 0, k).pack(mav) for k in range(3)]
+    with TlogWriter(tmp_path / "each.tlog", clock, unix_base_usec=7) as each:
+        for packet in packets:
+            each.write(packet)
+    with TlogWriter(tmp_path / "all.tlog", clock, unix_base_usec=7) as together:
+        together.write_all(packets)
+        assert together.packets == 3
+    assert (tmp_path / "all.tlog").read_bytes() == (tmp_path / "each.tlog").read_bytes()
