@@ -125,14 +125,21 @@ class BoatModel:
         # attribute lookups. The motor's quasi-steady shaft equation is folded into four
         # coefficients: omega' = drive * duty - lin * omega - coul * tanh - load * omega |omega|.
         inv_r, inv_j = 1.0 / jc.resistance, jc.inv_inertia
+        # The hull's masses and inertia are folded into the coefficients, so the
+        # derivatives come out as accelerations without a division per equation.
+        inv_mu, inv_mv, inv_mr = self.inv_mu, self.inv_mv, self.inv_mr
+        rho_n = jc.count * jc.rho
         self._constants = (
-            jc.count * jc.rho, jc.reverse_efficiency, jc.flow_per_rad, jc.inv_area, jc.x_m,
+            rho_n, jc.reverse_efficiency, jc.flow_per_rad, jc.inv_area,
+            rho_n * inv_mu, -rho_n * inv_mv, jc.x_m * self.mv * inv_mr,
             jc.battery_v, jc.back_emf, inv_r,
             jc.torque_k * inv_r * jc.battery_v * inv_j,
             (jc.torque_k * jc.back_emf * inv_r + jc.viscous) * inv_j,
             jc.coulomb * inv_j, jc.load_k * inv_j, 1.0 / FRICTION_SMOOTHING_RADPS,
-            self.mu, self.mv, self.inv_mu, self.inv_mv, self.inv_mr, self.du, self.duu,
-            self.dv, self.dvv, self.dr, self.drr, self.munk, self.lift, self.lift_x,
+            inv_mu, inv_mv, inv_mr, self.mv * inv_mu, self.mu * inv_mv,
+            self.du * inv_mu, self.duu * inv_mu, self.dv * inv_mv, self.dvv * inv_mv,
+            self.dr * inv_mr, self.drr * inv_mr, self.munk * inv_mr,
+            -self.lift * inv_mv, self.lift_x, self.lift_x * self.mv * inv_mr,
             jc.max_angle_rad, jc.nozzle_slew_radps, jc.bucket_slew_per_s,
         )
         self._dynamic_constants = (
@@ -180,65 +187,63 @@ class BoatModel:
         are at that stage's time (start, middle, end), so a larger step does not make the
         helm act early. Current and external forces are held over the step.
         """
-        (rho_n, rev_eff, cq, inv_a, x_jet, batt_v, ke, inv_r, m_drive, m_lin, m_coul, m_load,
-         inv_smooth, mu, mv, inv_mu, inv_mv, inv_mr, du, duu, dv, dvv, dr_l, drr, munk,
-         lift_k, lift_x, max_angle, nozzle_slew, bucket_slew) = self._constants
+        (rho_n, rev_eff, cq, inv_a, jet_u, jet_v, jet_r, batt_v, ke, inv_r, m_drive, m_lin,
+         m_coul, m_load, inv_smooth, inv_mu, inv_mv, inv_mr, mv_u, mu_v, du, duu, dv, dvv,
+         dr_l, drr, munk, lift_v, lift_x, lift_r, max_angle, nozzle_slew,
+         bucket_slew) = self._constants
         h = 0.5 * dt
         nozzle_to, bucket_to = nozzle_cmd * max_angle, bucket_cmd
         cos, sin, tanh = math.cos, math.sin, math.tanh
+        # Jet coefficients per stage: thrust times jx is the surge acceleration, times jv
+        # the sway acceleration and times jr the yaw acceleration.
         if nozzle_to == nozzle0 and bucket_to == bucket0:
             nozzle = nozzle0
             bucket = bucket0
-            k = rho_n * ((1.0 - bucket) - bucket * rev_eff)
-            jx1 = jx2 = jx4 = k * cos(nozzle)
-            jy1 = jy2 = jy4 = -k * sin(nozzle)
+            k = (1.0 - bucket) - bucket * rev_eff
+            jx1 = jx2 = jx4 = jet_u * k * cos(nozzle)
+            jv1 = jv2 = jv4 = jet_v * k * sin(nozzle)
+            jr1 = jr2 = jr4 = jet_r * jv1
         else:
-            k = rho_n * ((1.0 - bucket0) - bucket0 * rev_eff)
-            jx1, jy1 = k * cos(nozzle0), -k * sin(nozzle0)
+            k = (1.0 - bucket0) - bucket0 * rev_eff
+            jx1, jv1 = jet_u * k * cos(nozzle0), jet_v * k * sin(nozzle0)
             n_mid = slew(nozzle0, nozzle_to, nozzle_slew * h)
             b_mid = slew(bucket0, bucket_to, bucket_slew * h)
-            k = rho_n * ((1.0 - b_mid) - b_mid * rev_eff)
-            jx2, jy2 = k * cos(n_mid), -k * sin(n_mid)
+            k = (1.0 - b_mid) - b_mid * rev_eff
+            jx2, jv2 = jet_u * k * cos(n_mid), jet_v * k * sin(n_mid)
             nozzle = slew(nozzle0, nozzle_to, nozzle_slew * dt)
             bucket = slew(bucket0, bucket_to, bucket_slew * dt)
-            k = rho_n * ((1.0 - bucket) - bucket * rev_eff)
-            jx4, jy4 = k * cos(nozzle), -k * sin(nozzle)
+            k = (1.0 - bucket) - bucket * rev_eff
+            jx4, jv4 = jet_u * k * cos(nozzle), jet_v * k * sin(nozzle)
+            jr1, jr2, jr4 = jet_r * jv1, jet_r * jv2, jet_r * jv4
         drive = m_drive * throttle
-        lift_n = -lift_k
         fx_m, fy_m, n_m = fx_e * inv_mu, fy_e * inv_mv, n_e * inv_mr
 
         # The derivative is written out once per RK4 stage: a nested function cost a call,
         # a tuple and its unpacking per stage, a third of the step.
         # stage 1
-        ps = psi
-        us = u
-        vs = v
-        rs = r
-        ws = w
-        c = cos(ps)
-        sn = sin(ps)
+        c = cos(psi)
+        sn = sin(psi)
         uc = c * cn + sn * ce
         vc = c * ce - sn * cn
-        ur = us - uc
-        vr = vs - vc
-        q = cq * ws
+        ur = u - uc
+        vr = v - vc
+        q = cq * w
         if ur > 0.0:
             thrust = q * (q * inv_a - ur)
             aur = ur
         else:
             thrust = q * q * inv_a
             aur = -ur
-        fy = thrust * jy1
-        lift = lift_n * aur * (vr + lift_x * rs)
-        n1 = c * us - sn * vs
-        e1 = sn * us + c * vs
-        u1 = (thrust * jx1 + mv * vr * rs - (du + duu * aur) * ur) * inv_mu + fx_m + rs * vc
-        v1 = ((fy - mu * ur * rs - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr + lift) * inv_mv
-              + fy_m - rs * uc)
-        r1 = ((x_jet * fy - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
-               + lift_x * lift) * inv_mr + n_m)
-        w1 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
-              - m_load * ws * (ws if ws > 0.0 else -ws))
+        lift = lift_v * aur * (vr + lift_x * r)
+        n1 = c * u - sn * v
+        e1 = sn * u + c * v
+        u1 = thrust * jx1 + r * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
+        v1 = (thrust * jv1 - r * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
+              + lift + fy_m)
+        r1 = (thrust * jr1 - munk * ur * vr - (dr_l + drr * (r if r > 0.0 else -r)) * r
+              + lift_r * lift + n_m)
+        w1 = (drive - m_lin * w - m_coul * tanh(w * inv_smooth)
+              - m_load * w * (w if w > 0.0 else -w))
         ra = r + h * r1  # yaw rate at stage 2
         # stage 2
         ps = psi + h * r
@@ -259,15 +264,14 @@ class BoatModel:
         else:
             thrust = q * q * inv_a
             aur = -ur
-        fy = thrust * jy2
-        lift = lift_n * aur * (vr + lift_x * rs)
+        lift = lift_v * aur * (vr + lift_x * rs)
         n2 = c * us - sn * vs
         e2 = sn * us + c * vs
-        u2 = (thrust * jx2 + mv * vr * rs - (du + duu * aur) * ur) * inv_mu + fx_m + rs * vc
-        v2 = ((fy - mu * ur * rs - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr + lift) * inv_mv
-              + fy_m - rs * uc)
-        r2 = ((x_jet * fy - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
-               + lift_x * lift) * inv_mr + n_m)
+        u2 = thrust * jx2 + rs * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
+        v2 = (thrust * jv2 - rs * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
+              + lift + fy_m)
+        r2 = (thrust * jr2 - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
+              + lift_r * lift + n_m)
         w2 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
               - m_load * ws * (ws if ws > 0.0 else -ws))
         rb = r + h * r2
@@ -290,15 +294,14 @@ class BoatModel:
         else:
             thrust = q * q * inv_a
             aur = -ur
-        fy = thrust * jy2
-        lift = lift_n * aur * (vr + lift_x * rs)
+        lift = lift_v * aur * (vr + lift_x * rs)
         n3 = c * us - sn * vs
         e3 = sn * us + c * vs
-        u3 = (thrust * jx2 + mv * vr * rs - (du + duu * aur) * ur) * inv_mu + fx_m + rs * vc
-        v3 = ((fy - mu * ur * rs - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr + lift) * inv_mv
-              + fy_m - rs * uc)
-        r3 = ((x_jet * fy - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
-               + lift_x * lift) * inv_mr + n_m)
+        u3 = thrust * jx2 + rs * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
+        v3 = (thrust * jv2 - rs * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
+              + lift + fy_m)
+        r3 = (thrust * jr2 - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
+              + lift_r * lift + n_m)
         w3 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
               - m_load * ws * (ws if ws > 0.0 else -ws))
         rc = r + dt * r3
@@ -321,15 +324,14 @@ class BoatModel:
         else:
             thrust = q * q * inv_a
             aur = -ur
-        fy = thrust * jy4
-        lift = lift_n * aur * (vr + lift_x * rs)
+        lift = lift_v * aur * (vr + lift_x * rs)
         n4 = c * us - sn * vs
         e4 = sn * us + c * vs
-        u4 = (thrust * jx4 + mv * vr * rs - (du + duu * aur) * ur) * inv_mu + fx_m + rs * vc
-        v4 = ((fy - mu * ur * rs - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr + lift) * inv_mv
-              + fy_m - rs * uc)
-        r4 = ((x_jet * fy - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
-               + lift_x * lift) * inv_mr + n_m)
+        u4 = thrust * jx4 + rs * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
+        v4 = (thrust * jv4 - rs * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
+              + lift + fy_m)
+        r4 = (thrust * jr4 - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
+              + lift_r * lift + n_m)
         w4 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
               - m_load * ws * (ws if ws > 0.0 else -ws))
         sixth = dt / 6.0

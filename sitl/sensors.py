@@ -51,36 +51,59 @@ class NormalStream:
 
 
 class Imu:
-    def __init__(self, config: ImuConfig, period_s: float, rng: np.random.Generator) -> None:
+    """Accelerometer and gyro with white noise and random-walk biases.
+
+    The noise and the bias walk of `block` samples are worked out at once with numpy
+    from the Generator's deviates, in the order a sample-at-a-time model would draw
+    them (12 per sample) and with the same float operations, so the output is the
+    same bit for bit; a sample only adds the truth to a precomputed row.
+    """
+
+    def __init__(self, config: ImuConfig, period_s: float, rng: np.random.Generator,
+                 block: int = NORMAL_BLOCK // 4) -> None:
         self.c = config
-        self.normals = NormalStream(rng)
-        self.accel_bias = list(config.accel_bias_mps2)
-        self.gyro_bias = list(config.gyro_bias_radps)
+        self.rng = rng
+        self.block = block
+        # Biases at the end of the rows already worked out.
+        self.accel_bias = np.array(config.accel_bias_mps2, dtype=float)
+        self.gyro_bias = np.array(config.gyro_bias_radps, dtype=float)
         self.accel_walk = config.accel_bias_walk_mps2_rts * math.sqrt(period_s)
         self.gyro_walk = config.gyro_bias_walk_radps_rts * math.sqrt(period_s)
         self.accel_noise = config.accel_noise_mps2
         self.gyro_noise = config.gyro_noise_radps
+        self.rows: list[list[float]] = []
+        self.pos = 0
+
+    def _refill(self) -> None:
+        n = self.rng.standard_normal((self.block, 12))
+        # The walk, summed in order from the carried bias (accumulate adds one at a time).
+        accel_walk = np.vstack((self.accel_bias, self.accel_walk * n[:, 6:9]))
+        gyro_walk = np.vstack((self.gyro_bias, self.gyro_walk * n[:, 9:12]))
+        ab = np.add.accumulate(accel_walk, axis=0)[1:]
+        gb = np.add.accumulate(gyro_walk, axis=0)[1:]
+        self.accel_bias, self.gyro_bias = ab[-1].copy(), gb[-1].copy()
+        sa, sg = self.accel_noise, self.gyro_noise
+        # Columns: accel x bias, x noise, y bias, y noise, z reading, gyro x and y
+        # readings, z bias, z noise; the truth is added to x, y and gyro z per sample.
+        self.rows = np.column_stack((
+            ab[:, 0], sa * n[:, 0], ab[:, 1], sa * n[:, 1], -GRAVITY_MPS2 + ab[:, 2] + sa * n[:, 2],
+            gb[:, 0] + sg * n[:, 3], gb[:, 1] + sg * n[:, 4], gb[:, 2], sg * n[:, 5],
+        )).tolist()
+        self.pos = 0
 
     def sample(
         self, time_usec: int, u: float, v: float, r: float, u_dot: float, v_dot: float,
         valid: bool = True,
     ) -> ImuSample:
         """One sample; an invalid one (an IMU outage) carries NaN, as a failed chip reads."""
-        n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = self.normals.take(12)
-        ab, gb, aw, gw = self.accel_bias, self.gyro_bias, self.accel_walk, self.gyro_walk
-        ab0, ab1, ab2 = ab[0] + aw * n6, ab[1] + aw * n7, ab[2] + aw * n8
-        gb0, gb1, gb2 = gb[0] + gw * n9, gb[1] + gw * n10, gb[2] + gw * n11
-        ab[0], ab[1], ab[2] = ab0, ab1, ab2
-        gb[0], gb[1], gb[2] = gb0, gb1, gb2
+        if self.pos == len(self.rows):
+            self._refill()
+        ab0, an0, ab1, an1, az, gx, gy, gb2, gn2 = self.rows[self.pos]
+        self.pos += 1
         if not valid:
             return ImuSample(time_usec, (NAN, NAN, NAN), (NAN, NAN, NAN))
-        sa, sg = self.accel_noise, self.gyro_noise
-        return ImuSample(
-            time_usec,
-            (u_dot - r * v + ab0 + sa * n0, v_dot + r * u + ab1 + sa * n1,
-             -GRAVITY_MPS2 + ab2 + sa * n2),
-            (gb0 + sg * n3, gb1 + sg * n4, r + gb2 + sg * n5),
-        )
+        return ImuSample(time_usec, (u_dot - r * v + ab0 + an0, v_dot + r * u + ab1 + an1, az),
+                         (gx, gy, r + gb2 + gn2))
 
 
 def earth_field_ned(config: MagConfig) -> tuple[float, float, float]:
@@ -94,19 +117,18 @@ class Magnetometer:
         self.c = config
         self.normals = NormalStream(rng)
         self.field = earth_field_ned(config)
+        bn, be, bd = self.field
+        hi = config.hard_iron_gauss
+        # (north, east, hard iron x, hard iron y, down + hard iron z, noise)
+        self._terms = (bn, be, hi[0], hi[1], bd + hi[2], config.noise_gauss)
 
     def sample(self, time_usec: int, cos_yaw: float, sin_yaw: float) -> MagSample:
         n0, n1, n2 = self.normals.take(3)
-        bn, be, bd = self.field
+        bn, be, hx, hy, down, sd = self._terms
         c, s = cos_yaw, sin_yaw
-        hi, sd = self.c.hard_iron_gauss, self.c.noise_gauss
         return MagSample(
             time_usec,
-            (
-                c * bn + s * be + hi[0] + sd * n0,
-                -s * bn + c * be + hi[1] + sd * n1,
-                bd + hi[2] + sd * n2,
-            ),
+            (c * bn + s * be + hx + sd * n0, -s * bn + c * be + hy + sd * n1, down + sd * n2),
         )
 
 

@@ -62,7 +62,7 @@ class Home:
     alt_m: float = 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Frame:
     time_usec: int  # end of the frame == time of the last IMU sample
     imu: tuple[ImuSample, ...]  # in time order, the IMU samples whose time is in (start, end]
