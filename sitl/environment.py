@@ -71,6 +71,7 @@ class Environment:
         self.wind_kx = q * wind.drag_coeff_x * wind.frontal_area_m2
         self.wind_ky = q * wind.drag_coeff_y * wind.lateral_area_m2
         self.wind_cp_x = wind.pressure_center_x_m
+        self._wind = (self.wind_north, self.wind_east, self.wind_kx, self.wind_ky, self.wind_cp_x)
         h = env.wave_height_m
         self.wave_scale = (
             h * waves.surge_force_n_per_m,
@@ -91,20 +92,25 @@ class Environment:
 
     def forcing(self, time_s: float, state: BoatState) -> Forcing:
         """The forcing over the step that starts at `time_s` in `state`."""
-        return Forcing(*self.forcing_at(time_s, state.yaw_rad, state.u_mps, state.v_mps))
+        yaw = state.yaw_rad
+        return Forcing(*self.forcing_at(time_s, math.cos(yaw), math.sin(yaw), state.u_mps,
+                                        state.v_mps))
 
     def forcing_at(
-        self, time_s: float, yaw_rad: float, u_mps: float, v_mps: float
+        self, time_s: float, cos_yaw: float, sin_yaw: float, u_mps: float, v_mps: float
     ) -> tuple[float, float, float, float, float]:
-        """(current north, current east, force x, force y, moment z) over the step at time_s."""
+        """(current north, current east, force x, force y, moment z) over the step at time_s.
+
+        The heading comes as its cosine and sine, which the world has at hand already.
+        """
         cn, ce = self.current_steady_ned if self.steady_current else self.current_ned(time_s)
-        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        wind_n, wind_e, kx, ky, cp_x = self._wind
         # Apparent wind in body axes: the wind rotated into the body minus the boat's velocity.
-        ax = c * self.wind_north + s * self.wind_east - u_mps
-        ay = c * self.wind_east - s * self.wind_north - v_mps
-        fx = self.wind_kx * ax * abs(ax)
-        fy = self.wind_ky * ay * abs(ay)
-        n = self.wind_cp_x * fy
+        ax = cos_yaw * wind_n + sin_yaw * wind_e - u_mps
+        ay = cos_yaw * wind_e - sin_yaw * wind_n - v_mps
+        fx = kx * ax * (ax if ax > 0.0 else -ax)
+        fy = ky * ay * (ay if ay > 0.0 else -ay)
+        n = cp_x * fy
         waves = self.waves
         if waves is not None:
             wx, wy, wn = waves.step(self.normals.take(3))

@@ -71,7 +71,7 @@ class Imu:
         self.gyro_walk = config.gyro_bias_walk_radps_rts * math.sqrt(period_s)
         self.accel_noise = config.accel_noise_mps2
         self.gyro_noise = config.gyro_noise_radps
-        self.rows: list[list[float]] = []
+        self.rows: list[tuple[float, ...]] = []
         self.pos = 0
 
     def _refill(self) -> None:
@@ -85,10 +85,10 @@ class Imu:
         sa, sg = self.accel_noise, self.gyro_noise
         # Columns: accel x bias, x noise, y bias, y noise, z reading, gyro x and y
         # readings, z bias, z noise; the truth is added to x, y and gyro z per sample.
-        self.rows = np.column_stack((
+        self.rows = list(map(tuple, np.column_stack((
             ab[:, 0], sa * n[:, 0], ab[:, 1], sa * n[:, 1], -GRAVITY_MPS2 + ab[:, 2] + sa * n[:, 2],
             gb[:, 0] + sg * n[:, 3], gb[:, 1] + sg * n[:, 4], gb[:, 2], sg * n[:, 5],
-        )).tolist()
+        )).tolist()))
         self.pos = 0
 
     def sample(
@@ -113,23 +113,36 @@ def earth_field_ned(config: MagConfig) -> tuple[float, float, float]:
 
 
 class Magnetometer:
-    def __init__(self, config: MagConfig, rng: np.random.Generator) -> None:
+    """Earth field rotated into the body, hard iron and white noise (worked out per block)."""
+
+    def __init__(self, config: MagConfig, rng: np.random.Generator,
+                 block: int = NORMAL_BLOCK // 4) -> None:
         self.c = config
-        self.normals = NormalStream(rng)
+        self.rng = rng
+        self.block = block
         self.field = earth_field_ned(config)
         bn, be, bd = self.field
         hi = config.hard_iron_gauss
-        # (north, east, hard iron x, hard iron y, down + hard iron z, noise)
-        self._terms = (bn, be, hi[0], hi[1], bd + hi[2], config.noise_gauss)
+        self._terms = (bn, be, hi[0], hi[1])
+        self._down = bd + hi[2]
+        self.rows: list[tuple[float, ...]] = []
+        self.pos = 0
+
+    def _refill(self) -> None:
+        # Noise x, noise y and the whole z reading, from 3 deviates per sample in order.
+        noise = self.c.noise_gauss * self.rng.standard_normal((self.block, 3))
+        noise[:, 2] += self._down
+        self.rows = list(map(tuple, noise.tolist()))
+        self.pos = 0
 
     def sample(self, time_usec: int, cos_yaw: float, sin_yaw: float) -> MagSample:
-        n0, n1, n2 = self.normals.take(3)
-        bn, be, hx, hy, down, sd = self._terms
+        if self.pos == len(self.rows):
+            self._refill()
+        nx, ny, z = self.rows[self.pos]
+        self.pos += 1
+        bn, be, hx, hy = self._terms
         c, s = cos_yaw, sin_yaw
-        return MagSample(
-            time_usec,
-            (c * bn + s * be + hx + sd * n0, -s * bn + c * be + hy + sd * n1, down + sd * n2),
-        )
+        return MagSample(time_usec, (c * bn + s * be + hx + nx, -s * bn + c * be + hy + ny, z))
 
 
 class Gps:

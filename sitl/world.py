@@ -164,10 +164,12 @@ class World:
         mag_every, gps_every, rpm_every = self.mag_every, self.gps_every, self.rpm_every
         cos, sin, pi = math.cos, math.sin, math.pi
         t, north, east, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust = self._truth
-        c = s = 0.0
+        # cos and sin of the heading after each step serve the sensors and the next forcing.
+        c = cos(psi)
+        s = sin(psi)
         for _ in range(duration_usec // period):
             for _ in range(steps_per_imu):
-                cn, ce, fx, fy, mz = forcing_at(t * 1e-6, psi, u, v)
+                cn, ce, fx, fy, mz = forcing_at(t * 1e-6, c, s, u, v)
                 (dn, de, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust) = integrate(
                     psi, u, v, r, w, i, nozzle, bucket, throttle, nozzle_cmd, bucket_cmd,
                     cn, ce, fx, fy, mz, dt)
@@ -176,12 +178,12 @@ class World:
                 if psi > pi or psi <= -pi:
                     psi = wrap_pi(psi)
                 t += step
+                c = cos(psi)
+                s = sin(psi)
                 if on_step is not None:
                     on_step(BoatState(t, north, east, psi, u, v, r, ud, vd, w, i, nozzle,
                                       bucket, thrust))
             tick = t // period
-            c = cos(psi)
-            s = sin(psi)
             gps_record(north, east, c * u - s * v, s * u + c * v)
             imu_append(imu_sample(t, u, v, r, ud, vd, not imu_out or not _within(imu_out, t)))
             if tick % mag_every == 0 and (not mag_out or not _within(mag_out, t)):
