@@ -6,9 +6,11 @@ The hull is 3-DOF, so roll and pitch are zero: the accelerometer reads the body
 acceleration (u' - r v, v' + r u) plus -g on z, the gyro reads (0, 0, r).
 
 The sensors take plain floats of the truth, not a BoatState, so the world's loop
-need not build one per sample. Normal deviates come from a `NormalStream`, which
-draws them from its Generator in blocks: a Generator call costs about a microsecond
-whatever its size, and the simulator needs some fifty deviates per frame.
+need not build one per sample. Normal deviates are drawn from each Generator in
+blocks, because a Generator call costs about a microsecond whatever its size and
+the simulator needs some fifty deviates per frame: the IMU and the magnetometer work
+out a block of samples' noise (and the IMU's bias walk) with numpy at once, GPS and
+RPM take theirs from a `NormalStream`. Either way a seed fixes the output bit for bit.
 """
 
 from __future__ import annotations
