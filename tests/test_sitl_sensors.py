@@ -7,12 +7,13 @@ import math
 import statistics
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from drivers.geo import LocalFrame
 from drivers.samples import ActuatorCommand, GpsFix
 from sitl.config import BoatConfig, load_boat_config
-from sitl.sensors import GRAVITY_MPS2, earth_field_ned
+from sitl.sensors import GRAVITY_MPS2, Imu, Magnetometer, earth_field_ned
 from sitl.world import Fault, Frame, Home, World
 
 HOME = Home(37.9838, 23.7275, heading_deg=0.0)
@@ -165,3 +166,26 @@ def test_rpm_sensor_reads_shaft_speed_with_noise(config: BoatConfig) -> None:
     assert statistics.fmean(r.rpm for r in samples) == pytest.approx(world.state.rpm, rel=0.01)
     assert statistics.pstdev(r.rpm for r in samples) == pytest.approx(
         config.rpm_sensor.noise_rpm, rel=0.35)
+
+
+def test_imu_and_mag_blocks_do_not_change_the_samples(config: BoatConfig) -> None:
+    # The noise is worked out a block at a time; the block size must not show in the output,
+    # and the deviates are the Generator's own sequence in order (12 per IMU, 3 per mag).
+    def imu_run(block: int) -> list[object]:
+        imu = Imu(config.imu, 0.01, np.random.default_rng(5), block=block)
+        return [imu.sample(k, 1.0 + 0.01 * k, -0.2, 0.3, 0.1, -0.05, k % 5 != 0)
+                for k in range(40)]
+
+    def mag_run(block: int) -> list[object]:
+        mag = Magnetometer(config.mag, np.random.default_rng(6), block=block)
+        return [mag.sample(k, math.cos(0.1 * k), math.sin(0.1 * k)) for k in range(40)]
+
+    assert imu_run(3) == imu_run(256)
+    assert mag_run(7) == mag_run(256)
+    first = Imu(config.imu, 0.01, np.random.default_rng(5), block=4).sample(1, 0, 0, 0, 0, 0)
+    n = np.random.default_rng(5).standard_normal(12)
+    walk = config.imu.gyro_bias_walk_radps_rts * math.sqrt(0.01)
+    assert first.gyro_radps[0] == (config.imu.gyro_bias_radps[0] + walk * n[9]
+                                   + config.imu.gyro_noise_radps * n[3])
+    assert imu_run(3) != [Imu(config.imu, 0.01, np.random.default_rng(6)).sample(
+        k, 1.0 + 0.01 * k, -0.2, 0.3, 0.1, -0.05, k % 5 != 0) for k in range(40)]
