@@ -160,7 +160,7 @@ class Autopilot:
             self._on_sim_datagram(link, datagram)
 
     def _on_sim_datagram(self, link: MavLink, datagram: bytes) -> None:
-        frame = decode_frame(link.decode_raw(datagram))
+        frame = decode_frame(link.decode_raw(datagram), truth=False)
         for issue in frame.issues:
             # A sample the decoder refused (NaN, missing fields) never reaches the filter.
             sensor = issue.kind.split("_", 1)[0]

@@ -295,8 +295,12 @@ class HilFrame:
         return self.sensors[-1].time_usec if self.sensors else None
 
 
-def decode_frame(packets: Iterable[RawPacket]) -> HilFrame:
-    """Sensor samples of a simulator datagram; RPM is dated by the last HIL message before it."""
+def decode_frame(packets: Iterable[RawPacket], *, truth: bool = True) -> HilFrame:
+    """Sensor samples of a simulator datagram; RPM is dated by the last HIL message before it.
+
+    With `truth=False` HIL_STATE_QUATERNION is skipped (not decoded, not in `other`): an
+    autopilot must not see the ground truth, and decoding it costs a frame's microseconds.
+    """
     frame = HilFrame()
     sensors, imus, mags, issues = frame.sensors, frame.imu, frame.mag, frame.issues
     last_time = 0
@@ -342,7 +346,8 @@ def decode_frame(packets: Iterable[RawPacket]) -> HilFrame:
             else:
                 frame.rpm.append(rpm)
         elif msgid == HIL_STATE_QUATERNION.msgid:
-            frame.truth.append(decode_truth(raw))
+            if truth:
+                frame.truth.append(decode_truth(raw))
         else:
             frame.other.append(raw)
     return frame

@@ -157,3 +157,16 @@ def test_sensor_with_nonfinite_values_is_rejected_with_a_reason():
     out = hil.decode_sensor(_one(hil.encode_sensor(enc, bad, MagSample(5, (math.inf, 0.0, 0.0)))))
     assert out.imu is None and out.mag is None
     assert [i.kind for i in out.issues] == ["imu_nonfinite", "mag_nonfinite"]
+
+
+def test_decode_frame_without_truth_skips_the_ground_truth_only():
+    enc = Encoder(1, 1)
+    t = 1_000_000
+    imu = ImuSample(t, (0.5, 0.25, 9.75), (0.0, 0.125, -0.5))  # exact in float32
+    truth = TruthState(t, 47.0, 8.0, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.1, 1.0, 0.0, 0.0)
+    packets = Parser().feed_raw(hil.encode_sensor(enc, imu) + hil.encode_truth(enc, truth))
+    full = hil.decode_frame(packets)
+    blind = hil.decode_frame(packets, truth=False)
+    assert len(full.truth) == 1 and full.truth[0].time_usec == t
+    assert blind.truth == [] and blind.other == []
+    assert blind.imu == full.imu == [imu] and blind.last_sensor_usec == t
