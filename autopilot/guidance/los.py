@@ -9,7 +9,7 @@ error is positive to starboard of the leg (right of the direction of travel).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from autopilot.control.pid import wrap_pi
 
@@ -22,23 +22,25 @@ class Leg:
     start_e: float
     end_n: float
     end_e: float
+    # Derived once: guidance asks for them several times every control tick.
+    length_m: float = field(init=False, repr=False, compare=False)
+    angle_rad: float = field(init=False, repr=False, compare=False)
+    _unit: tuple[float, float] = field(init=False, repr=False, compare=False)
 
-    @property
-    def length_m(self) -> float:
-        return math.hypot(self.end_n - self.start_n, self.end_e - self.start_e)
-
-    @property
-    def angle_rad(self) -> float:
-        """Direction of travel from north, clockwise; toward the end if the leg has no length."""
-        return math.atan2(self.end_e - self.start_e, self.end_n - self.start_n)
+    def __post_init__(self) -> None:
+        dn, de = self.end_n - self.start_n, self.end_e - self.start_e
+        length = math.hypot(dn, de)
+        object.__setattr__(self, "length_m", length)
+        # Direction of travel from north, clockwise; toward the end if the leg has no length.
+        object.__setattr__(self, "angle_rad", math.atan2(de, dn))
+        unit = (dn / length, de / length) if length >= 1e-9 else (0.0, 0.0)
+        object.__setattr__(self, "_unit", unit)
 
     def along_cross(self, north_m: float, east_m: float) -> tuple[float, float]:
         """Distance along the leg from its start, and cross-track error (+ starboard)."""
-        length = self.length_m
-        if length < 1e-9:
+        if self.length_m < 1e-9:
             return 0.0, 0.0
-        un = (self.end_n - self.start_n) / length
-        ue = (self.end_e - self.start_e) / length
+        un, ue = self._unit
         dn = north_m - self.start_n
         de = east_m - self.start_e
         return dn * un + de * ue, -dn * ue + de * un
