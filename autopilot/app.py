@@ -222,8 +222,7 @@ class Autopilot:
         for event in events:
             if isinstance(event, WaypointReached):
                 self.gcs.mission_item_reached(event.seq)
-        for message in self.vehicle.drain_messages():
-            self.gcs.say(message.severity, message.text)
+        self._flush_vehicle_messages()
         elapsed = time.perf_counter() - started
         self.stats.ticks += 1
         self.stats.tick_compute_max_s = max(self.stats.tick_compute_max_s, elapsed)
@@ -232,7 +231,7 @@ class Autopilot:
             self.stats.overruns += 1
             if not self._said_overrun:
                 self._said_overrun = True
-                self.gcs.say(
+                self._say(
                     SEVERITY_WARNING,
                     f"Control tick overran: {elapsed * 1e3:.1f} ms"
                     f" > {self._period_usec / 1e3:.0f} ms",
@@ -297,7 +296,12 @@ class Autopilot:
 
     def _flush_vehicle_messages(self) -> None:
         for message in self.vehicle.drain_messages():
-            self.gcs.say(message.severity, message.text)
+            self._say(message.severity, message.text)
+
+    def _say(self, severity: int, text: str) -> None:
+        """A STATUSTEXT to every ground station, and the same line on stderr, on vehicle time."""
+        print(f"[{self.clock.now_usec() / 1e6:9.3f} s] {text}", file=sys.stderr, flush=True)
+        self.gcs.say(severity, text)
 
     def _gcs_tick(self) -> None:
         self._state_changed = False
@@ -309,7 +313,7 @@ class Autopilot:
     def _say_once(self, kind: str, text: str) -> None:
         if kind not in self._said_issue:
             self._said_issue.add(kind)
-            self.gcs.say(SEVERITY_WARNING, text)
+            self._say(SEVERITY_WARNING, text)
 
 
 _Sample = TypeVar("_Sample", ImuSample, MagSample, GpsFix, RpmSample)
