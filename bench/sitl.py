@@ -30,20 +30,28 @@ from sitl.link import FrameEncoder  # noqa: E402
 from sitl.world import World  # noqa: E402
 
 
-def bench_physics(sim_seconds: float) -> tuple[float, float]:
+def bench_physics(sim_seconds: float, repeats: int = 5) -> tuple[float, float]:
+    """Best of `repeats` runs of World.advance (frames not kept, as in a real run), and the
+    cost of encoding a frame."""
     config = load_boat_config()
-    world = World(config, DEFAULT_HOME, seed=1)
     command = ActuatorCommand(0, 0.6, 0.3, 0.0)
     frames = round(sim_seconds / config.sim.frame_period_s)
+    best = float("inf")
+    for _ in range(repeats):
+        world = World(config, DEFAULT_HOME, seed=1)
+        advance, period = world.advance, config.frame_period_usec
+        t0 = time.perf_counter()
+        for _ in range(frames):
+            advance(command, period)
+        best = min(best, time.perf_counter() - t0)
+    world = World(config, DEFAULT_HOME, seed=1)
+    sample = [world.advance(command, config.frame_period_usec) for _ in range(200)]
     encoder = FrameEncoder(1, 1)
     t0 = time.perf_counter()
-    recorded = [world.advance(command, config.frame_period_usec) for _ in range(frames)]
-    physics_wall = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for frame in recorded:
+    for frame in sample:
         encoder.encode(frame)
-    encode_us = (time.perf_counter() - t0) / frames * 1e6
-    return frames * config.sim.frame_period_s / physics_wall, encode_us
+    encode_us = (time.perf_counter() - t0) / len(sample) * 1e6
+    return frames * config.sim.frame_period_s / best, encode_us
 
 
 def bench_lockstep(sim_seconds: float) -> tuple[float, float, str]:
