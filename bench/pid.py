@@ -51,8 +51,10 @@ def _simple(pid: SimplePID):
 
 
 def _empty(pairs: list[tuple[float, float]]) -> None:
-    for _r, _c in pairs:
-        pass
+    """The loop and its unpacking alone: the overhead every contestant pays."""
+    total = 0.0
+    for r, _c in pairs:
+        total += r
 
 
 def main() -> None:
