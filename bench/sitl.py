@@ -3,9 +3,10 @@
     .venv/bin/python bench/sitl.py [--sim-seconds S]
 
 Prints simulated seconds per wall-clock second (the realtime factor) for
-`World.advance` alone and for `python -m sitl --lockstep` against a minimal peer
-in this process (the simulator runs in its own), answering every frame with
-the fast codec. Goals: physics >= 2000x, lockstep >= 200x.
+`World.advance` alone (best of 5) and for `python -m sitl --lockstep` against a
+minimal peer in this process (the simulator runs in its own), answering every
+frame with the fast codec (best of 3, all three printed). Goals: physics >= 2000x,
+lockstep >= 200x.
 """
 
 from __future__ import annotations
@@ -60,11 +61,22 @@ def bench_lockstep(sim_seconds: float) -> tuple[float, float, str]:
     sock.settimeout(10.0)
     port = sock.getsockname()[1]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sitl", "--lockstep", "--duration", str(sim_seconds),
-         "--connect", f"udpout:127.0.0.1:{port}"],
-        cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "sitl",
+            "--lockstep",
+            "--duration",
+            str(sim_seconds),
+            "--connect",
+            f"udpout:127.0.0.1:{port}",
+        ],
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     parser, encoder = Parser(), Encoder(1, 191)
     frames = 0
     expected = round(sim_seconds / load_boat_config().sim.frame_period_s)
@@ -77,7 +89,7 @@ def bench_lockstep(sim_seconds: float) -> tuple[float, float, str]:
                 break
             if started is None:
                 started = time.perf_counter()
-            t = decode_frame(parser.feed_raw(data)).last_sensor_usec
+            t = decode_frame(parser.feed_raw(data), truth=False).last_sensor_usec
             if t is None:
                 continue
             sock.sendto(encode_actuators(encoder, ActuatorCommand(t, 0.6, 0.3, 0.0)), addr)
@@ -97,12 +109,20 @@ def main() -> None:
     ap.add_argument("--sim-seconds", type=float, default=60.0, help="simulated time per figure")
     args = ap.parse_args()
     physics, encode_us = bench_physics(args.sim_seconds)
-    print(f"physics   World.advance alone:     {physics:8.0f}x real time (goal 2000x, "
-          f"ratio {physics / 2000:.2f})")  # fmt: skip
+    print(
+        f"physics   World.advance alone:     {physics:8.0f}x real time (goal 2000x, "
+        f"ratio {physics / 2000:.2f})"
+    )
     print(f"encode    one frame to a datagram: {encode_us:8.1f} us")
-    lockstep, per_frame_us, line = bench_lockstep(args.sim_seconds)
-    print(f"lockstep  python -m sitl over UDP: {lockstep:8.0f}x real time (goal 200x, "
-          f"ratio {lockstep / 200:.2f}), {per_frame_us:.0f} us per frame")  # fmt: skip
+    # Best of 3: the round trip is mostly the kernel waking two processes, which
+    # whatever else the machine does at the moment slows down.
+    runs = [bench_lockstep(args.sim_seconds) for _ in range(3)]
+    lockstep, per_frame_us, line = max(runs)
+    print(
+        f"lockstep  python -m sitl over UDP: {lockstep:8.0f}x real time, best of 3 (goal 200x, "
+        f"ratio {lockstep / 200:.2f}), {per_frame_us:.0f} us per frame; "
+        f"all: {', '.join(f'{r[0]:.0f}x' for r in runs)}"
+    )
     print(f"          simulator's own summary: {line}")
 
 
