@@ -233,6 +233,10 @@ class Params:
     def observe(self, callback: Callable[[str, float], None]) -> None:
         self._observers.append(callback)
 
+    def unobserve(self, callback: Callable[[str, float], None]) -> None:
+        """Stop telling `callback` (its owner is gone); unknown callbacks are a bug."""
+        self._observers.remove(callback)
+
 
 def markdown_table(specs: Iterable[ParamSpec] = PARAMETERS) -> str:
     rows = ["| name | default | range | unit | description |", "|---|---|---|---|---|"]

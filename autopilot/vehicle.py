@@ -303,6 +303,8 @@ class Vehicle:
         self.estimator = Estimator(self._estimator_config)
         self.sensors = SensorWatch()
         self.failsafes = Failsafes(self.params)
+        if self.machine is not None:
+            self.machine.controllers.close()
         self.machine = None
         self.home = None
         self._gps = None

@@ -66,7 +66,9 @@ def test_reboot_starts_the_estimate_and_home_again_but_not_when_armed() -> None:
     assert vehicle.arm(True, False) is None
     assert vehicle.reboot() == "disarm before rebooting"
     assert vehicle.arm(False, False) is None
+    observers = len(vehicle.params._observers)  # the old loops must stop following params
     assert vehicle.reboot() is None
+    assert len(vehicle.params._observers) == observers - 1
     assert vehicle.home is None and vehicle.machine is None
     assert vehicle.snapshot().custom_mode == HOLD
     assert any("Rebooting" in m.text for m in vehicle.drain_messages())

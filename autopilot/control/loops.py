@@ -142,6 +142,10 @@ class Controllers:
         self.rpm_terms = _IDLE_TERMS
         params.observe(self.on_param)
 
+    def close(self) -> None:
+        """Stop following the parameters (the vehicle is rebooting and drops these loops)."""
+        self._params.unobserve(self.on_param)
+
     # --- parameters ----------------------------------------------------------------------
 
     def _gains(self, prefix: str) -> tuple[float, float, float]:
