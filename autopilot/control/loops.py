@@ -157,29 +157,11 @@ class Controllers:
         p = self._params
         ts = p["CTRL_TS"]
         if name in _SPEED_PARAMS:
-            if int(p["SPD_FORM"]) != self._form(self._speed):
-                self._speed = _replace_form(
-                    self._speed,
-                    int(p["SPD_FORM"]),
-                    self._gains("SPD"),
-                    ts,
-                    self._speed_last,
-                    self._speed_error,
-                )
-            else:
-                self._speed.set_gains(*self._gains("SPD"))
+            self._speed = self._retuned(self._speed, "SPD", ts, self._speed_last, self._speed_error)
         elif name in _HEADING_PARAMS:
-            if int(p["HDG_FORM"]) != self._form(self._heading):
-                self._heading = _replace_form(
-                    self._heading,
-                    int(p["HDG_FORM"]),
-                    self._gains("HDG"),
-                    ts,
-                    self._heading_last,
-                    self._heading_error,
-                )
-            else:
-                self._heading.set_gains(*self._gains("HDG"))
+            self._heading = self._retuned(
+                self._heading, "HDG", ts, self._heading_last, self._heading_error
+            )
         elif name in _RPM_PARAMS:
             self._rpm.set_gains(p["RPM_KP"], p["RPM_KI"], 0.0)
         elif name == "CTRL_TS":
@@ -188,6 +170,22 @@ class Controllers:
                 pid.set_gains(kp, ki, kd, ts)
         elif name == "NOZZLE_MAX":
             self._heading.set_output_limits(-value, value)
+
+    def _retuned(
+        self,
+        pid: AnyPID,
+        prefix: str,
+        ts: float,
+        last: tuple[float, float] | None,
+        hook: ErrorHook | None,
+    ) -> AnyPID:
+        """The loop after a change of its gains or form: the same PID retuned bumplessly,
+        or one of the other form that takes over from its last output."""
+        form = int(self._params[f"{prefix}_FORM"])
+        if form != self._form(pid):
+            return _replace_form(pid, form, self._gains(prefix), ts, last, hook)
+        pid.set_gains(*self._gains(prefix))
+        return pid
 
     # Heading error wraps to (-pi, pi]: from 179 to -179 degrees is 2 degrees, not 358.
     _heading_error = staticmethod(wrap_pi)
