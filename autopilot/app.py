@@ -40,7 +40,7 @@ from autopilot.vehicle import SEVERITY_WARNING, Vehicle
 from drivers.hil import HilFrame, decode_frame, encode_actuators
 from drivers.mavlink import Encoder
 from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample, RpmSample
-from drivers.udp import UdpEndpoint
+from drivers.udp import AdaptiveSpin, UdpEndpoint
 
 COMPID_AUTOPILOT = 1
 WATCHDOG_PERIOD_S = 0.1
@@ -53,6 +53,7 @@ class RunStats:
     overruns: int = 0
     sim_silences: int = 0
     tick_compute_max_s: float = 0.0
+    spin_hits: int = 0  # simulator frames caught by polling, without a wake-up
 
 
 class Autopilot:
@@ -135,6 +136,7 @@ class Autopilot:
             "control_overruns": self.stats.overruns,
             "tick_compute_max_ms": round(self.stats.tick_compute_max_s * 1e3, 3),
             "sim_silences": self.stats.sim_silences,
+            "sim_spin_hits": self.stats.spin_hits,
             "rejected_samples": dict(self.vehicle.rejected),
             "estimator_counters": dict(self.vehicle.estimator.counters),
             "bad_packets": {
@@ -153,14 +155,28 @@ class Autopilot:
     # --- the simulator link -----------------------------------------------------------------
 
     async def _sim_rx(self, link: MavLink) -> None:
+        spin = AdaptiveSpin(self.config.links.sim_spin_us * 1e-6)
+        endpoint = link.endpoint
+        clock = time.perf_counter
+        answered = clock()
         while True:
-            datagram = await link.endpoint.recv()
+            datagram = spin.poll(endpoint)
             if datagram is None:
-                return
+                datagram = await endpoint.recv()
+                if datagram is None:
+                    return
+                spin.answered_after(clock() - answered)
+            else:
+                self.stats.spin_hits += 1
             self._on_sim_datagram(link, datagram)
+            answered = clock()
+            # After a frame caught by polling the loop has not run: the ground stations,
+            # the watchdog and the signals get their turn between frames.
+            await asyncio.sleep(0)
 
     def _on_sim_datagram(self, link: MavLink, datagram: bytes) -> None:
-        frame = decode_frame(link.decode_raw(datagram), truth=False)
+        packets = link.decode_raw(datagram)
+        frame = decode_frame(packets, truth=False)
         for issue in frame.issues:
             # A sample the decoder refused (NaN, missing fields) never reaches the filter.
             sensor = issue.kind.split("_", 1)[0]
@@ -168,6 +184,7 @@ class Autopilot:
             self._say_once(f"hil:{issue.kind}", f"Simulator: {issue.text}")
         last_sensor = frame.last_sensor_usec
         if last_sensor is None:
+            link.log_received(packets)
             return
         if self._free_running:
             self._resume_from_free_run(frame)
@@ -177,7 +194,8 @@ class Autopilot:
         self._run_due_ticks()
         command = self.vehicle.command
         reply = ActuatorCommand(last_sensor, command.throttle, command.nozzle, command.bucket)
-        link.send_packet(encode_actuators(self.sim_encoder, reply))
+        link.answer(packets, encode_actuators(self.sim_encoder, reply))
+        # Everything from here on overlaps the simulator computing the next frame.
         self._flush_vehicle_messages()
         if self._state_changed or self._now_s() >= self.gcs.quiet_until():
             self._gcs_tick()

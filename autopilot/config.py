@@ -34,6 +34,13 @@ class LinkConfig:
     sim_timeout_s: float = bounded(
         5.0, lo=0.1, unit="s", doc="how long the simulator may be silent before it is reported"
     )
+    sim_spin_us: float = bounded(
+        1000.0,
+        lo=0.0,
+        hi=100_000.0,
+        unit="us",
+        doc="how long to poll for the simulator's next frame before sleeping (0: never)",
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -73,13 +73,24 @@ class MavLink:
         return messages
 
     def decode_raw(self, datagram: bytes) -> list[RawPacket]:
-        packets = self.parser.feed_raw(datagram)
+        """The datagram's packets, not logged yet: `answer` or `log_received` logs them."""
+        return self.parser.feed_raw(datagram)
+
+    def answer(self, received: Sequence[RawPacket], reply: bytes) -> None:
+        """Send `reply` to packets from `decode_raw`, then log them and it, in that order.
+
+        The peer waits for the reply, not for the log.
+        """
+        self.endpoint.send(reply)
+        self.log_received(received)
+        self._log(reply)
+
+    def log_received(self, received: Sequence[RawPacket]) -> None:
         if self._log_all is not None:
-            self._log_all([raw.buf for raw in packets])
+            self._log_all([raw.buf for raw in received])
         else:
-            for raw in packets:
+            for raw in received:
                 self._log(raw.buf)
-        return packets
 
     @property
     def bad_packets(self) -> int:

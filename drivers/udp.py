@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import os
 import socket
+import time
 import typing
 from dataclasses import dataclass
 from types import TracebackType
 
 UDP_SCHEMES = ("udpin", "udpout")
 _ALL_SCHEMES = ("udpin", "udpout", "tcpin", "tcp")
+MAX_DATAGRAM_BYTES = 65535
 
 
 class LinkError(Exception):
@@ -86,6 +89,7 @@ class UdpEndpoint(asyncio.DatagramProtocol):
         self._queue_size = queue_size
         self._waiter: asyncio.Future[bytes] | None = None
         self._transport: asyncio.DatagramTransport | None = None
+        self._sock: socket.socket | None = None
         self._closed = False
 
     @classmethod
@@ -112,6 +116,12 @@ class UdpEndpoint(asyncio.DatagramProtocol):
             raise LinkError(f"{url}: cannot bind or connect: {exc.strerror or exc}") from None
         # connection_made runs on the next loop turn; the endpoint is usable now.
         endpoint._transport = transport
+        # `poll` reads the transport's socket through a duplicate of its descriptor,
+        # because asyncio's wrapper of the socket refuses recvfrom. Both read one queue;
+        # the transport shrugs off a read that `poll` left empty.
+        wrapped = transport.get_extra_info("socket")
+        endpoint._sock = socket.fromfd(wrapped.fileno(), wrapped.family, wrapped.type)
+        endpoint._sock.setblocking(False)
         return endpoint
 
     @property
@@ -150,6 +160,8 @@ class UdpEndpoint(asyncio.DatagramProtocol):
 
     def connection_lost(self, exc: Exception | None) -> None:
         self._closed = True
+        if self._sock is not None:
+            self._sock.close()
         self._wake_with_close()
 
     # public
@@ -170,6 +182,36 @@ class UdpEndpoint(asyncio.DatagramProtocol):
 
     def recv_nowait(self) -> bytes | None:
         return self._queue.popleft() if self._queue else None
+
+    def poll(self, budget_s: float) -> bytes | None:
+        """The next datagram if one arrives within `budget_s`, waited for without sleeping.
+
+        A lockstep peer answers in less time than the kernel takes to wake a process
+        that went to sleep waiting for it (tens of microseconds, more on a virtual
+        machine), so a short spin saves a wake-up on every frame. The event loop does
+        not run meanwhile: callers bound the budget and yield between polls.
+        """
+        if self._queue:
+            return self._queue.popleft()
+        sock = self._sock
+        if sock is None or self._closed:
+            return None
+        clock = time.perf_counter
+        deadline = clock() + budget_s
+        while True:
+            try:
+                data, addr = sock.recvfrom(MAX_DATAGRAM_BYTES)
+            except (BlockingIOError, InterruptedError):
+                if clock() >= deadline:
+                    return None
+                continue
+            except OSError as exc:
+                self.error_received(exc)
+                return None
+            self.received += 1
+            if self.url.scheme == "udpin":
+                self.peer = addr
+            return data
 
     async def recv(self, timeout: float | None = None) -> bytes | None:
         """The next datagram, or None after `timeout` seconds (or once closed)."""
@@ -201,6 +243,8 @@ class UdpEndpoint(asyncio.DatagramProtocol):
         self._closed = True
         if self._transport is not None:
             self._transport.close()
+        if self._sock is not None:
+            self._sock.close()
         self._wake_with_close()
 
     async def __aenter__(self) -> UdpEndpoint:
@@ -232,3 +276,39 @@ def _expire(waiter: asyncio.Future[bytes]) -> None:
 async def open_udp(url: ConnectionUrl | str, queue_size: int = 1024) -> UdpEndpoint:
     """Open a UDP endpoint for `url` (`async with await open_udp(...) as link:`)."""
     return await UdpEndpoint.open(url, queue_size)
+
+
+def spinning_pays() -> bool:
+    """Whether waiting by polling can ever win: only with a core to spare for the peer."""
+    return len(os.sched_getaffinity(0)) >= 2
+
+
+class AdaptiveSpin:
+    """Wait for a lockstep peer's next datagram by polling, while that keeps paying.
+
+    Polling pays only while the answers come within `budget_s` of asking; a peer that
+    runs in real time, or one that is slow for a while, would make every poll burn
+    its budget first. So the spin stops after one poll comes back empty and starts
+    again once an answer, waited for the ordinary way, came within the budget.
+    """
+
+    def __init__(self, budget_s: float) -> None:
+        self.budget_s = budget_s if spinning_pays() else 0.0
+        self._active = self.budget_s > 0.0
+        self.hits = 0
+        self.misses = 0
+
+    def poll(self, endpoint: UdpEndpoint) -> bytes | None:
+        if not self._active:
+            return None
+        data = endpoint.poll(self.budget_s)
+        if data is None:
+            self._active = False
+            self.misses += 1
+        else:
+            self.hits += 1
+        return data
+
+    def answered_after(self, waited_s: float) -> None:
+        """An answer arrived `waited_s` after asking, without the spin's help."""
+        self._active = self.budget_s > 0.0 and waited_s < self.budget_s

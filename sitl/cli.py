@@ -155,6 +155,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=75.0,
         help="lockstep: resend a frame unanswered for this long (default 75)",
     )
+    p.add_argument(
+        "--spin-us",
+        metavar="US",
+        type=float,
+        default=2000.0,
+        help="lockstep: poll this long for each answer before sleeping, which saves a "
+        "process wake-up per frame; 0 never polls (default 2000)",
+    )
     p.add_argument("--peer-timeout", metavar="S", type=float, default=5.0,
                    help="lockstep: give up, exit 1, when the peer is silent this long "
                         "(default 5)")  # fmt: skip
@@ -196,6 +204,8 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
                             *(("--pause-at", t, 0.0) for t in args.pause_at)):  # fmt: skip
         if value is not None and not (math.isfinite(value) and value > lo):
             raise UsageError(f"{name}: must be a positive number, got {value}")
+    if not (math.isfinite(args.spin_us) and args.spin_us >= 0.0):
+        raise UsageError(f"--spin-us: must be a number >= 0, got {args.spin_us}")
     if args.pause_at and not args.lockstep:
         raise UsageError("--pause-at: needs --lockstep")
     if args.seed is not None and args.seed < 0:
@@ -225,21 +235,25 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
         startup_timeout_s=args.startup_timeout,
         sysid=args.sysid,
         pause_at_s=tuple(args.pause_at),
+        spin_s=args.spin_us * 1e-6,
     )
     with ExitStack() as files:
-        on_step = None
+        truth = None
         if args.truth:
             try:
                 truth_file = files.enter_context(Path(args.truth).open("w", encoding="utf-8"))
             except OSError as exc:
                 raise UsageError(f"--truth {args.truth}: {exc.strerror}") from None
-            truth_file.write(_line(truth_csv_header()))
-
-            def on_step(state: Any) -> None:
-                truth_file.write(_line(truth_csv_row(state)))
+            truth = files.enter_context(TruthCsv(truth_file))
 
         async with await UdpEndpoint.open(url) as endpoint:
-            link = SimLink(world, endpoint, options, on_step=on_step)
+            link = SimLink(
+                world,
+                endpoint,
+                options,
+                on_step=truth.record if truth else None,
+                after_send=truth.write_pending if truth else None,
+            )
             loop = asyncio.get_running_loop()
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.add_signal_handler(sig, link.stop)
@@ -253,5 +267,29 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
     return 0
 
 
-def _line(text: str) -> str:
-    return text if text.endswith("\n") else text + "\n"
+class TruthCsv:
+    """`--truth`: the true state of every physics step, one CSV row each.
+
+    Formatting the rows costs more than the physics of the frame, so the steps are
+    kept as they come and written once the frame has gone to the peer, while it
+    computes its answer. Closing writes what is still kept.
+    """
+
+    def __init__(self, file: TextIO) -> None:
+        self._file = file
+        self._pending: list[Any] = []
+        file.write(truth_csv_header() + "\n")
+
+    def record(self, state: Any) -> None:
+        self._pending.append(state)
+
+    def write_pending(self) -> None:
+        if self._pending:
+            self._file.write("".join([truth_csv_row(s) + "\n" for s in self._pending]))
+            self._pending.clear()
+
+    def __enter__(self) -> TruthCsv:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.write_pending()

@@ -8,6 +8,11 @@ Two ways to pace it (CONTRACT.md, "Lockstep"):
 - real time (x speedup): frames on a drift-free schedule, each stepped with the
   latest command heard.
 
+In lockstep the answer is first waited for by polling the socket for up to
+`spin_s` (`drivers.udp.AdaptiveSpin`): the peer answers sooner than the kernel
+wakes a sleeping process. Work the peer need not wait for (the truth CSV) runs
+after the frame has gone, while the peer computes its answer.
+
 The world is stepped only here, so the run is the world's pure transition fed
 by the commands received; the same seed and the same answers give the same run.
 """
@@ -31,7 +36,7 @@ from drivers.hil import (
 )
 from drivers.mavlink import Encoder, Parser
 from drivers.samples import ActuatorCommand, MagSample
-from drivers.udp import UdpEndpoint
+from drivers.udp import AdaptiveSpin, UdpEndpoint
 
 
 class SimulatedWorld(Protocol):
@@ -55,6 +60,7 @@ class LinkOptions:
     sysid: int = 1
     compid: int = 1
     pause_at_s: tuple[float, ...] = ()  # lockstep: hold still at each until resume() (SIGUSR1)
+    spin_s: float = 0.002  # lockstep: poll this long for the answer before sleeping; 0: never
 
 
 class PeerSilent(Exception):
@@ -71,6 +77,7 @@ class LinkStats:
     bad_packets: int = 0
     stale_answers: int = 0
     overruns: int = 0
+    spin_hits: int = 0  # lockstep answers caught by polling, without a wake-up
 
     @property
     def realtime_factor(self) -> float:
@@ -80,7 +87,7 @@ class LinkStats:
         return (
             f"sitl: frames={self.frames} sim_time_s={self.sim_time_s:.3f} "
             f"wall_time_s={self.wall_time_s:.3f} realtime_factor={self.realtime_factor:.1f} "
-            f"retries={self.retries} bad_packets={self.bad_packets}"
+            f"retries={self.retries} bad_packets={self.bad_packets} spin_hits={self.spin_hits}"
         )
 
 
@@ -110,11 +117,16 @@ class SimLink:
         options: LinkOptions,
         on_step: Callable[[Any], None] | None = None,
         log: TextIO | None = None,
+        after_send: Callable[[], None] | None = None,
     ) -> None:
+        """`on_step` sees every physics step's state; `after_send` runs once each frame
+        is on its way, for work the peer need not wait for."""
         self.world = world
         self.endpoint = endpoint
         self.options = options
         self.on_step = on_step
+        self.after_send = after_send
+        self._spin = AdaptiveSpin(options.spin_s)
         self.stats = LinkStats()
         self.command = ActuatorCommand(0, 0.0, 0.0, 0.0)
         self._frames = FrameEncoder(options.sysid, options.compid)
@@ -191,17 +203,28 @@ class SimLink:
         only an answer to the frame in flight counts as the peer being alive.
         """
         opts = self.options
+        spin, endpoint, after_send = self._spin, self.endpoint, self.after_send
         while not self._done():
             await self._pause_if_due(loop)
             if self._stop.is_set():
                 return
             datagram, expected = self._step()
-            self.endpoint.send(datagram)
+            endpoint.send(datagram)
             first_sent = sent = loop.time()
+            if after_send is not None:
+                after_send()
+            data = spin.poll(endpoint)
+            if data is not None and self._take_answer(data, expected, loop.time()):
+                self.stats.spin_hits += 1
+                # The loop has not run while the answers came by polling: signals and
+                # the other tasks get their turn once a frame.
+                await asyncio.sleep(0)
+                continue
             while True:
-                data = await self.endpoint.recv(max(0.0, sent + opts.retry_s - loop.time()))
+                data = await endpoint.recv(max(0.0, sent + opts.retry_s - loop.time()))
                 now = loop.time()
                 if data is not None and self._take_answer(data, expected, now):
+                    spin.answered_after(now - first_sent)
                     break
                 if self._stop.is_set():
                     return
@@ -222,7 +245,7 @@ class SimLink:
                             f"in {opts.startup_timeout_s:g} s"
                         )
                     self.stats.startup_resends += 1
-                self.endpoint.send(datagram)
+                endpoint.send(datagram)
                 sent = now
 
     async def _run_realtime(self, loop: asyncio.AbstractEventLoop, started: float) -> None:
@@ -232,6 +255,8 @@ class SimLink:
         while not self._done():
             datagram, _ = self._step()
             self.endpoint.send(datagram)
+            if self.after_send is not None:
+                self.after_send()
             deadline += period
             while True:
                 remaining = deadline - loop.time()

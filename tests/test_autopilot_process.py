@@ -20,6 +20,8 @@ from autopilot_harness import (
 )
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from drivers.udp import spinning_pays
+
 VEHICLE_SYSID, VEHICLE_COMPID = 1, 1
 HOLD, ARMED_FLAG, CUSTOM_MODE_FLAG = 4, mav.MAV_MODE_FLAG_SAFETY_ARMED, 1
 MAGIC_V2 = 0xFD
@@ -267,3 +269,25 @@ def test_sigint_exits_zero_with_summary_and_both_directions_in_the_tlog(boat: Au
     from_gcs = [m for m in logged if m.get_srcSystem() == 255 and m.get_type() == "COMMAND_LONG"]
     acks = [m for m in logged if m.get_type() == "COMMAND_ACK"]
     assert from_gcs and acks
+
+
+@pytest.mark.parametrize("spin_us", [1000.0, 0.0])
+def test_simulator_frames_sent_back_to_back_are_caught_by_polling_unless_turned_off(
+    tmp_path: Path, spin_us: float
+) -> None:
+    """The answers and the log are the same either way; only the wake-ups differ."""
+    config = f"[links]\nsim_spin_us = {spin_us}\n"
+    with Autopilot(tmp_path, config_text=config) as ap:
+        ap.sync()
+        ap.run(60)
+        summary, logged = stop_and_check_logs(ap)
+    hits = summary["sim_spin_hits"]
+    assert isinstance(hits, int)
+    if spin_us == 0.0 or not spinning_pays():
+        assert hits == 0
+    else:
+        assert 1 <= hits <= summary["frames"]  # type: ignore[operator]
+    # Each answer is logged after the frame it answers, though it was sent before the log.
+    exchange = ("HIL_SENSOR", "HIL_ACTUATOR_CONTROLS")
+    kinds = [m.get_type() for m in logged if m.get_type() in exchange]
+    assert kinds[:4] == ["HIL_SENSOR", "HIL_SENSOR", "HIL_SENSOR", "HIL_ACTUATOR_CONTROLS"]

@@ -143,6 +143,34 @@ def test_a_dropped_answer_makes_the_simulator_resend_the_frame_not_skip_it():
     peer.close()
 
 
+@pytest.mark.parametrize("spin_us", ["2000", "0"])
+def test_lockstep_answers_caught_by_polling_or_by_sleeping_give_the_same_run(tmp_path, spin_us):
+    peer = Peer()
+    truth = tmp_path / f"truth-{spin_us}.csv"
+    _, (rc, out, err) = run_answering(
+        peer, "--lockstep", "--duration", "0.6", "--spin-us", spin_us, "--truth", str(truth),
+        frames=20,
+    )
+    peer.close()
+    assert rc == 0, err
+    stats = summary(out)
+    assert stats["frames"] == 20 and stats["retries"] == 0
+    if spin_us == "0":
+        assert stats["spin_hits"] == 0
+    else:
+        # A local peer answers well within 2 ms: most answers never needed a wake-up.
+        assert 1 <= stats["spin_hits"] <= 20
+    reference = tmp_path / "reference.csv"
+    other = Peer()
+    _, (rc, _out, err) = run_answering(
+        other, "--lockstep", "--duration", "0.6", "--spin-us", "0", "--truth", str(reference),
+        frames=20,
+    )
+    other.close()
+    assert rc == 0, err
+    assert truth.read_text() == reference.read_text()
+
+
 def test_before_the_peer_answers_the_first_frame_is_resent_until_it_does():
     peer = Peer()
 
@@ -278,6 +306,7 @@ def test_sigterm_stops_cleanly_with_a_summary():
     ("args", "fragment"),
     [
         (["--speedup", "-1"], "--speedup"),
+        (["--spin-us", "-5"], "--spin-us"),
         (["--speedup", "2", "--lockstep"], "not allowed with"),
         (["--connect", "tcp:127.0.0.1:5760"], "not supported yet"),
         (["--connect", "udpout:nowhere"], "expected udpin"),

@@ -1,0 +1,101 @@
+"""Waiting for a lockstep peer by polling: `UdpEndpoint.poll` and `AdaptiveSpin`."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from typing import cast
+
+import pytest
+
+from drivers.udp import AdaptiveSpin, UdpEndpoint, spinning_pays
+
+
+def run(coro_fn):
+    return asyncio.run(asyncio.wait_for(coro_fn(), 10.0))
+
+
+def test_poll_returns_a_datagram_already_sent_and_learns_the_udpin_peer():
+    async def scenario() -> None:
+        async with await UdpEndpoint.open("udpin:127.0.0.1:0") as server:
+            port = server.local_address[1]
+            async with await UdpEndpoint.open(f"udpout:127.0.0.1:{port}") as client:
+                client.send(b"frame")
+                assert server.poll(1.0) == b"frame"
+                assert server.received == 1
+                assert server.send(b"answer")  # the peer was learnt from the polled datagram
+                assert client.poll(1.0) == b"answer"
+
+    run(scenario)
+
+
+def test_poll_gives_up_after_its_budget_and_the_loop_still_receives_later():
+    async def scenario() -> None:
+        async with await UdpEndpoint.open("udpin:127.0.0.1:0") as server:
+            port = server.local_address[1]
+            started = time.perf_counter()
+            assert server.poll(0.002) is None
+            assert time.perf_counter() - started < 1.0  # bounded, not a blocking read
+            async with await UdpEndpoint.open(f"udpout:127.0.0.1:{port}") as client:
+                client.send(b"late")
+                assert await server.recv(2.0) == b"late"  # the transport reads as before
+
+    run(scenario)
+
+
+def test_poll_hands_out_queued_datagrams_first_in_order():
+    async def scenario() -> None:
+        async with await UdpEndpoint.open("udpin:127.0.0.1:0") as server:
+            port = server.local_address[1]
+            async with await UdpEndpoint.open(f"udpout:127.0.0.1:{port}") as client:
+                client.send(b"one")
+                await asyncio.sleep(0.05)  # the loop's reader queues it (nobody is waiting)
+                client.send(b"two")
+                first = server.poll(1.0)
+                second = server.poll(1.0)
+                assert (first, second) == (b"one", b"two")
+
+    run(scenario)
+
+
+def test_poll_on_a_closed_endpoint_returns_none():
+    async def scenario() -> None:
+        endpoint = await UdpEndpoint.open("udpin:127.0.0.1:0")
+        endpoint.close()
+        assert endpoint.poll(0.01) is None
+
+    run(scenario)
+
+
+class _Scripted:
+    """An endpoint whose polls return the given answers in turn."""
+
+    def __init__(self, answers: list[bytes | None]) -> None:
+        self.answers = answers
+        self.polls = 0
+
+    def poll(self, budget_s: float) -> bytes | None:
+        self.polls += 1
+        return self.answers.pop(0)
+
+
+@pytest.mark.skipif(not spinning_pays(), reason="needs two cores: spinning is off on one")
+def test_adaptive_spin_stops_after_a_miss_and_resumes_after_a_quick_answer():
+    spin = AdaptiveSpin(0.002)
+    script = _Scripted([b"a", None, b"b"])
+    endpoint = cast(UdpEndpoint, script)
+    assert spin.poll(endpoint) == b"a"
+    assert spin.poll(endpoint) is None  # a miss: the budget was burnt once
+    assert spin.poll(endpoint) is None and script.polls == 2  # off: no poll at all
+    spin.answered_after(0.010)  # a slow answer keeps it off
+    assert spin.poll(endpoint) is None and script.polls == 2
+    spin.answered_after(0.0005)  # a quick one turns it back on
+    assert spin.poll(endpoint) == b"b" and script.polls == 3
+    assert (spin.hits, spin.misses) == (2, 1)
+
+
+def test_adaptive_spin_with_no_budget_never_polls():
+    spin = AdaptiveSpin(0.0)
+    script = _Scripted([b"a"])
+    spin.answered_after(0.0)
+    assert spin.poll(cast(UdpEndpoint, script)) is None and script.polls == 0
