@@ -6,7 +6,8 @@
    square mission on the simulator's physics (`sitl.world.World`, which is not
    timed). Printed as p50 and p99 in microseconds, and p99 over the 1 ms budget.
 2. The square scenario (`python -m sitl.scenario configs/scenarios/square.toml`)
-   end to end: its real-time factor, against the goal of 100x.
+   end to end: its real-time factor from the first frame to the end, against the
+   goal of 100x, and the process start-up before it.
 
     .venv/bin/python bench/loop.py [--seconds S] [--no-scenario]
 """
@@ -132,7 +133,8 @@ def main() -> None:
         factor = float(result["realtime_factor"])  # type: ignore[arg-type]
         print(
             f"square scenario: {result['sim_time_s']} s simulated in {result['wall_time_s']} s "
-            f"wall: {factor:.1f}x real time; waypoints {result['waypoints_reached']}/"
+            f"wall: {factor:.1f}x real time (after {result['startup_wall_s']} s of process "
+            f"start-up); waypoints {result['waypoints_reached']}/"
             f"{result['waypoints_total']}, cross-track RMS {result['cross_track_rms_m']} m"
         )
         print(f"ratio real-time factor / goal ({GOAL_REALTIME:.0f}x): {factor / GOAL_REALTIME:.2f}")

@@ -16,6 +16,11 @@ byte. Ground-station heartbeats go out once per second of the vehicle's time
 and stop during a `gcs_link_loss` fault; without such a fault the GCS
 failsafe is set to carry on (FS_ACTION=2), because a wall-clock process
 cannot promise heartbeats in simulated time at 100x.
+
+Speed: `wall_time_s` runs from the vehicle's first frame (the first telemetry
+on simulated time) to the scored end, so `realtime_factor` is the rate the
+simulation ran at; starting the two Python processes before it is a fixed cost,
+about a second whatever the scenario's length, reported as `startup_wall_s`.
 """
 
 from __future__ import annotations
@@ -112,6 +117,7 @@ class Runner:
         self._pauses_seen = 0
         self._resumes = 0
         self._next_heartbeat_usec = 0
+        self._first_frame_wall: float | None = None  # when the vehicle's clock first moved
 
     # --- the run -------------------------------------------------------------------------------
 
@@ -157,19 +163,21 @@ class Runner:
             ],
             self.work_dir / "sitl.out",
         )
-        wall_start = time.monotonic()
+        launched = time.monotonic()
         try:
             await self._fly()
         except RunFailed as exc:
             self.failure = str(exc)
         finally:
-            wall_time = time.monotonic() - wall_start
+            ended = time.monotonic()
             sim_code = self._sim.stop()
             self._autopilot.stop()
             endpoint.close()
         if self.failure is None and sim_code not in (0, -signal.SIGINT):
             self.failure = f"simulator exited {sim_code}: {self._sim.tail(1)}"
-        return self._score(truth_path, log_dir, wall_time)
+        first_frame = self._first_frame_wall
+        startup = None if first_frame is None else first_frame - launched
+        return self._score(truth_path, log_dir, ended - (first_frame or launched), startup)
 
     async def _fly(self) -> None:
         plan = self.plan
@@ -309,6 +317,8 @@ class Runner:
         gs = self._gs
         assert gs is not None
         messages = await gs.receive(timeout_s)
+        if self._first_frame_wall is None and gs.time_usec > 0:
+            self._first_frame_wall = time.monotonic()
         for msg in messages:
             self._observe(msg)
         if not messages:  # the simulator holding still silences the telemetry
@@ -361,7 +371,9 @@ class Runner:
 
     # --- scoring -------------------------------------------------------------------------------
 
-    def _score(self, truth_path: Path, log_dir: Path, wall_time: float) -> dict[str, Any]:
+    def _score(
+        self, truth_path: Path, log_dir: Path, wall_time: float, startup: float | None
+    ) -> dict[str, Any]:
         obs = self.observed
         summary_path = log_dir / "summary.json"
         summary: dict[str, Any] = {}
@@ -393,6 +405,7 @@ class Runner:
             "estimator_heading_rms_deg": metrics.get("estimator_heading_rms_deg"),
             "control_overruns": summary.get("control_overruns"),
             "tlog": summary.get("tlog"),
+            "startup_wall_s": None if startup is None else round(startup, 3),
         }
         result |= {k: v for k, v in metrics.items() if k not in result}
         result["reached_at_s"] = {

@@ -32,7 +32,7 @@ CONTRACT_KEYS = {
     "control_overruns": int,
     "tlog": str,
 }
-WALL_CLOCK_KEYS = {"wall_time_s", "realtime_factor", "tlog", "truth_csv"}
+WALL_CLOCK_KEYS = {"wall_time_s", "realtime_factor", "startup_wall_s", "tlog", "truth_csv"}
 
 
 def run_scenario(name: str, work_dir: Path) -> dict[str, Any]:
@@ -112,6 +112,14 @@ def test_same_scenario_and_seed_give_identical_results(
     same = {k: v for k, v in square.items() if k not in WALL_CLOCK_KEYS}
     again = {k: v for k, v in square_again.items() if k not in WALL_CLOCK_KEYS}
     assert same == again
+
+
+def test_the_realtime_factor_is_the_rate_of_the_run_with_the_startup_apart(
+    square: dict[str, Any],
+) -> None:
+    assert square["startup_wall_s"] > 0.0  # the processes took some time to come up
+    assert square["wall_time_s"] > 0.0
+    assert square["realtime_factor"] == round(square["sim_time_s"] / square["wall_time_s"], 1)
 
 
 def test_heading_step_of_90_degrees_overshoots_less_than_10_percent(
