@@ -65,6 +65,7 @@ PROG = "python -m sitl.scenario"
 AUTO, GUIDED = 10, 15
 REQUEST_RETRY_S = 1.0  # wall time between repeats of an unanswered request
 STEP_TIMEOUT_S = 30.0  # wall time one ground-station step may take before the run fails
+PAUSE_SILENCE_S = 0.002  # telemetry silence after which the simulator's log is read for a pause
 CONFIRM = mav.MAV_CMD_REQUEST_MESSAGE  # answered in order, so its ACK confirms what came before
 
 
@@ -284,15 +285,25 @@ class Runner:
                 raise RunFailed(f"{what}: no answer in {STEP_TIMEOUT_S:g} s")
 
     async def _next_pause(self) -> None:
-        """Until the simulator holds still at its next pause time."""
-        await self._until(lambda: self._pauses_seen > self._resumes, "the simulator did not pause")
+        """Until the simulator holds still at its next pause time.
+
+        A pause shows as the telemetry falling silent, so a short silence is the cue to
+        look at the simulator's log: every moment waited here counts in the run's wall time.
+        """
+        await self._until(
+            lambda: self._pauses_seen > self._resumes,
+            "the simulator did not pause",
+            silence_s=PAUSE_SILENCE_S,
+        )
 
     def _resume(self) -> None:
         assert self._sim is not None
         self._resumes += 1
         self._sim.popen.send_signal(signal.SIGUSR1)
 
-    async def _until(self, condition: Any, timeout_reason: str | None) -> None:
+    async def _until(
+        self, condition: Any, timeout_reason: str | None, silence_s: float = 0.1
+    ) -> None:
         """Receive until `condition()`; the simulator ending first ends the wait.
 
         With a `timeout_reason`, waiting longer than STEP_TIMEOUT_S fails the run.
@@ -310,7 +321,7 @@ class Runner:
                 )
             if timeout_reason is not None and time.monotonic() > deadline:
                 raise RunFailed(f"{timeout_reason} in {STEP_TIMEOUT_S:g} s")
-            await self._pump(0.1)
+            await self._pump(silence_s)
 
     async def _pump(self, timeout_s: float) -> None:
         """One receive: record what came, answer mission requests, send heartbeats."""
