@@ -78,10 +78,22 @@ def test_stream_rates_over_ten_seconds() -> None:
     assert counts["ATTITUDE"] == 100
     for name in ("SYS_STATUS", "GPS_RAW_INT"):
         assert counts[name] == 20
-    assert counts["VFR_HUD"] == 40
+    assert counts["VFR_HUD"] == 50
     for name in ("HEARTBEAT", "MISSION_CURRENT", "HOME_POSITION", "BATTERY_STATUS",
                  "SERVO_OUTPUT_RAW", "SYSTEM_TIME", "EKF_STATUS_REPORT"):  # fmt: skip
         assert counts[name] == 10, name
+
+
+def test_the_default_streams_share_ticks_at_the_control_rate() -> None:
+    """On 30 ms control ticks, telemetry goes out on 10 per second (the fastest stream's
+    rate), not on a tick of its own for every stream."""
+    server, _ = make_server()
+    wire = GcsWire(server)
+    busy = 0
+    for n in range(1, 334):  # 10 s of 30 ms ticks
+        if wire.tick(n * 0.030):
+            busy += 1
+    assert busy == 100
 
 
 def test_a_slow_tick_does_not_burst_missed_messages() -> None:

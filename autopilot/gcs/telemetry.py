@@ -18,6 +18,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from autopilot.gcs.messages import BUILDERS
 from autopilot.gcs.vehicle_api import VehicleSnapshot
 
+# Every default rate divides the fastest, so the messages due fall on the same ticks:
+# a tick's snapshot of the vehicle costs more than the messages built from it.
 DEFAULT_RATES_HZ: dict[int, float] = {
     mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     mav.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
@@ -27,7 +29,7 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
     mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
     mav.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
-    mav.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    mav.MAVLINK_MSG_ID_VFR_HUD: 5.0,
     mav.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
     mav.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
     mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
