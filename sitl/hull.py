@@ -12,8 +12,17 @@ quadratic damping on each axis and a lateral lift at the stern (jet intakes, kee
 strip) that makes the hull directionally stable against the Munk moment.
 
 `BoatModel.step` is the pure transition: state, command, dt and the environment's
-forces in, the next state out; RK4 in plain float math because it runs ~200 times
-per simulated second.
+forces in, the next state out. The RK4 step (`rk4_step`) and the loop the world
+runs a frame of steps in (`integrate_steps`, with the wind's drag on the topsides
+worked out at each step from the boat's velocity) are compiled with numba: as
+Python a step costs some 4 us, compiled 0.15 us, and one call a frame pays numba's
+conversion of the arguments (about 0.4 us) once a frame rather than once a step.
+`NUMBA_DISABLE_JIT=1` runs the same source as plain Python.
+
+Everything compiled lives in this file, the servo slew and the wind drag included:
+numba's on-disk cache (`cache=True`, in `__pycache__`) is keyed on the source of
+the compiled function's own file only, so a compiled function called from another
+module would go on running from the cache after that module changed.
 """
 
 from __future__ import annotations
@@ -21,16 +30,25 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from math import cos, pi, sin, tanh
+
+import numba
+import numpy as np
+import numpy.typing as npt
 
 from drivers.samples import ActuatorCommand
 from sitl.config import BoatConfig
-from sitl.waterjet import (
-    FRICTION_SMOOTHING_RADPS,
-    RPM_PER_RADPS,
-    JetConstants,
-    jet_forces,
-    slew,
-)
+from sitl.waterjet import FRICTION_SMOOTHING_RADPS, RPM_PER_RADPS, JetConstants, jet_forces
+
+FloatArray = npt.NDArray[np.float64]
+
+# The truth a physics step carries over, in `integrate_steps`'s state vector and at the
+# head of each of its output rows.
+STATE_FIELDS = ("north_m", "east_m", "yaw_rad", "u_mps", "v_mps", "r_radps", "u_dot_mps2",
+                "v_dot_mps2", "motor_radps", "motor_current_a", "nozzle_rad", "bucket",
+                "thrust_n")
+# After the state, each output row holds what the sensors and the truth read of the heading.
+ROW_FIELDS = (*STATE_FIELDS, "cos_yaw", "sin_yaw", "vel_north_mps", "vel_east_mps")
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,12 +88,26 @@ def initial_state(time_usec: int = 0, yaw_rad: float = 0.0) -> BoatState:
                      0.0, 0.0, 0.0, 0.0, 0.0)
 
 
+@numba.njit(cache=True)
 def wrap_pi(angle: float) -> float:
     """Wrap to (-pi, pi]."""
-    wrapped = math.fmod(angle + math.pi, 2.0 * math.pi)
+    # numba has no math.fmod. The float % is fmod with the divisor added to a negative
+    # remainder, as the test below would add it, so the result is the same float.
+    wrapped = (angle + pi) % (2.0 * pi)
     if wrapped <= 0.0:
-        wrapped += 2.0 * math.pi
-    return wrapped - math.pi
+        wrapped += 2.0 * pi
+    return wrapped - pi
+
+
+@numba.njit(cache=True)
+def slew(current: float, target: float, max_step: float) -> float:
+    """`target`, or as far towards it as `max_step` goes (a rate-limited servo)."""
+    delta = target - current
+    if delta > max_step:
+        return current + max_step
+    if delta < -max_step:
+        return current - max_step
+    return target
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,10 +129,253 @@ StepResult = tuple[float, float, float, float, float, float, float, float, float
                    float, float, float]
 Integrator = Callable[[float, float, float, float, float, float, float, float, float, float,
                        float, float, float, float, float, float, float], StepResult]
+# integrate_steps and BoatModel.integrate_steps_dynamic.
+StepsIntegrator = Callable[[FloatArray, FloatArray, FloatArray, int, FloatArray, float, float,
+                            float, float, FloatArray], None]
+
+
+@numba.njit(cache=True)
+def rk4_step(
+    constants: FloatArray, psi: float, u: float, v: float, r: float, w: float, nozzle0: float,
+    bucket0: float, throttle: float, nozzle_cmd: float, bucket_cmd: float, cn: float,
+    ce: float, fx_e: float, fy_e: float, n_e: float, dt: float,
+) -> StepResult:
+    """One RK4 step, the motor current quasi-steady (dt >> L/R); `BoatModel.integrate`.
+
+    `constants` is `BoatModel.constants`. Returns (d_north, d_east, yaw unwrapped, u, v,
+    r, mean u', mean v', omega, current, nozzle, bucket, thrust) at the end of the step.
+    The servos move at their slew rate inside the step: each RK4 stage sees the nozzle
+    and bucket where they are at that stage's time (start, middle, end), so a larger step
+    does not make the helm act early. Current and external forces are held over the step.
+    """
+    (rho_n, rev_eff, cq, inv_a, jet_u, jet_v, jet_r, batt_v, ke, inv_r, m_drive, m_lin,
+     m_coul, m_load, inv_smooth, inv_mu, inv_mv, inv_mr, mv_u, mu_v, du, duu, dv, dvv,
+     dr_l, drr, munk, lift_v, lift_x, lift_r, max_angle, nozzle_slew,
+     bucket_slew) = constants
+    h = 0.5 * dt
+    nozzle_to, bucket_to = nozzle_cmd * max_angle, bucket_cmd
+    # Jet coefficients per stage: thrust times jx is the surge acceleration, times jv
+    # the sway acceleration and times jr the yaw acceleration.
+    if nozzle_to == nozzle0 and bucket_to == bucket0:
+        nozzle = nozzle0
+        bucket = bucket0
+        k = (1.0 - bucket) - bucket * rev_eff
+        jx1 = jx2 = jx4 = jet_u * k * cos(nozzle)
+        jv1 = jv2 = jv4 = jet_v * k * sin(nozzle)
+        jr1 = jr2 = jr4 = jet_r * jv1
+    else:
+        k = (1.0 - bucket0) - bucket0 * rev_eff
+        jx1, jv1 = jet_u * k * cos(nozzle0), jet_v * k * sin(nozzle0)
+        n_mid = slew(nozzle0, nozzle_to, nozzle_slew * h)
+        b_mid = slew(bucket0, bucket_to, bucket_slew * h)
+        k = (1.0 - b_mid) - b_mid * rev_eff
+        jx2, jv2 = jet_u * k * cos(n_mid), jet_v * k * sin(n_mid)
+        nozzle = slew(nozzle0, nozzle_to, nozzle_slew * dt)
+        bucket = slew(bucket0, bucket_to, bucket_slew * dt)
+        k = (1.0 - bucket) - bucket * rev_eff
+        jx4, jv4 = jet_u * k * cos(nozzle), jet_v * k * sin(nozzle)
+        jr1, jr2, jr4 = jet_r * jv1, jet_r * jv2, jet_r * jv4
+    drive = m_drive * throttle
+    fx_m, fy_m, n_m = fx_e * inv_mu, fy_e * inv_mv, n_e * inv_mr
+
+    # The derivative is written out once per RK4 stage: run as Python (NUMBA_DISABLE_JIT)
+    # a nested function costs a call, a tuple and its unpacking per stage, a third of
+    # the step; compiled, the two forms are the same.
+    # stage 1
+    c = cos(psi)
+    sn = sin(psi)
+    uc = c * cn + sn * ce
+    vc = c * ce - sn * cn
+    ur = u - uc
+    vr = v - vc
+    q = cq * w
+    if ur > 0.0:
+        thrust = q * (q * inv_a - ur)
+        aur = ur
+    else:
+        thrust = q * q * inv_a
+        aur = -ur
+    lift = lift_v * aur * (vr + lift_x * r)
+    n1 = c * u - sn * v
+    e1 = sn * u + c * v
+    u1 = thrust * jx1 + r * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
+    v1 = (thrust * jv1 - r * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
+          + lift + fy_m)
+    r1 = (thrust * jr1 - munk * ur * vr - (dr_l + drr * (r if r > 0.0 else -r)) * r
+          + lift_r * lift + n_m)
+    w1 = (drive - m_lin * w - m_coul * tanh(w * inv_smooth)
+          - m_load * w * (w if w > 0.0 else -w))
+    ra = r + h * r1  # yaw rate at stage 2
+    # stage 2
+    ps = psi + h * r
+    us = u + h * u1
+    vs = v + h * v1
+    rs = ra
+    ws = w + h * w1
+    c = cos(ps)
+    sn = sin(ps)
+    uc = c * cn + sn * ce
+    vc = c * ce - sn * cn
+    ur = us - uc
+    vr = vs - vc
+    q = cq * ws
+    if ur > 0.0:
+        thrust = q * (q * inv_a - ur)
+        aur = ur
+    else:
+        thrust = q * q * inv_a
+        aur = -ur
+    lift = lift_v * aur * (vr + lift_x * rs)
+    n2 = c * us - sn * vs
+    e2 = sn * us + c * vs
+    u2 = thrust * jx2 + rs * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
+    v2 = (thrust * jv2 - rs * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
+          + lift + fy_m)
+    r2 = (thrust * jr2 - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
+          + lift_r * lift + n_m)
+    w2 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
+          - m_load * ws * (ws if ws > 0.0 else -ws))
+    rb = r + h * r2
+    # stage 3
+    ps = psi + h * ra
+    us = u + h * u2
+    vs = v + h * v2
+    rs = rb
+    ws = w + h * w2
+    c = cos(ps)
+    sn = sin(ps)
+    uc = c * cn + sn * ce
+    vc = c * ce - sn * cn
+    ur = us - uc
+    vr = vs - vc
+    q = cq * ws
+    if ur > 0.0:
+        thrust = q * (q * inv_a - ur)
+        aur = ur
+    else:
+        thrust = q * q * inv_a
+        aur = -ur
+    lift = lift_v * aur * (vr + lift_x * rs)
+    n3 = c * us - sn * vs
+    e3 = sn * us + c * vs
+    u3 = thrust * jx2 + rs * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
+    v3 = (thrust * jv2 - rs * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
+          + lift + fy_m)
+    r3 = (thrust * jr2 - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
+          + lift_r * lift + n_m)
+    w3 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
+          - m_load * ws * (ws if ws > 0.0 else -ws))
+    rc = r + dt * r3
+    # stage 4
+    ps = psi + dt * rb
+    us = u + dt * u3
+    vs = v + dt * v3
+    rs = rc
+    ws = w + dt * w3
+    c = cos(ps)
+    sn = sin(ps)
+    uc = c * cn + sn * ce
+    vc = c * ce - sn * cn
+    ur = us - uc
+    vr = vs - vc
+    q = cq * ws
+    if ur > 0.0:
+        thrust = q * (q * inv_a - ur)
+        aur = ur
+    else:
+        thrust = q * q * inv_a
+        aur = -ur
+    lift = lift_v * aur * (vr + lift_x * rs)
+    n4 = c * us - sn * vs
+    e4 = sn * us + c * vs
+    u4 = thrust * jx4 + rs * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
+    v4 = (thrust * jv4 - rs * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
+          + lift + fy_m)
+    r4 = (thrust * jr4 - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
+          + lift_r * lift + n_m)
+    w4 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
+          - m_load * ws * (ws if ws > 0.0 else -ws))
+    sixth = dt / 6.0
+    du_step = sixth * (u1 + 2.0 * (u2 + u3) + u4)
+    dv_step = sixth * (v1 + 2.0 * (v2 + v3) + v4)
+    # psi' = r, so the heading increment is the RK4 average of the stage yaw rates.
+    psi_new = psi + sixth * (r + 2.0 * (ra + rb) + rc)
+    u_new = u + du_step
+    w_new = w + sixth * (w1 + 2.0 * (w2 + w3) + w4)
+    ur_new = u_new - (cos(psi_new) * cn + sin(psi_new) * ce) if cn or ce else u_new
+    q_new = cq * w_new
+    inv_dt = 1.0 / dt
+    return (
+        sixth * (n1 + 2.0 * (n2 + n3) + n4),
+        sixth * (e1 + 2.0 * (e2 + e3) + e4),
+        psi_new,
+        u_new,
+        v + dv_step,
+        r + sixth * (r1 + 2.0 * (r2 + r3) + r4),
+        du_step * inv_dt,
+        dv_step * inv_dt,
+        w_new,
+        (throttle * batt_v - ke * w_new) * inv_r,
+        nozzle,
+        bucket,
+        rho_n * q_new * (q_new * inv_a - (ur_new if ur_new > 0.0 else 0.0)),
+    )
+
+
+@numba.njit(cache=True)
+def wind_forces(
+    wind: FloatArray, cos_yaw: float, sin_yaw: float, u_mps: float, v_mps: float
+) -> tuple[float, float, float]:
+    """Drag of the apparent wind on the topsides: (force x, force y, moment z) in body axes.
+
+    `wind` is `Environment.wind`: (wind north, wind east, kx, ky, side force's lever
+    arm); the drag is k * apparent * |apparent| on each axis. It lives here, not in
+    sitl.environment, because `integrate_steps` needs it at every step (see the module
+    docstring on the cache).
+    """
+    wind_n, wind_e, kx, ky, cp_x = wind
+    # Apparent wind in body axes: the wind rotated into the body minus the boat's velocity.
+    ax = cos_yaw * wind_n + sin_yaw * wind_e - u_mps
+    ay = cos_yaw * wind_e - sin_yaw * wind_n - v_mps
+    fx = kx * ax * (ax if ax > 0.0 else -ax)
+    fy = ky * ay * (ay if ay > 0.0 else -ay)
+    return fx, fy, cp_x * fy
+
+
+@numba.njit(cache=True)
+def integrate_steps(
+    constants: FloatArray, wind: FloatArray, forcing: FloatArray, row: int, x: FloatArray,
+    throttle: float, nozzle_cmd: float, bucket_cmd: float, dt: float, out: FloatArray,
+) -> None:
+    """Step the state `x` (STATE_FIELDS) once per row of `out`, in place, under one command.
+
+    Step j is forced by `forcing[row + j]` (`Environment.forcing_table`: current north,
+    current east, force x, force y, moment z, the wind's drag not included) plus the
+    wind's drag at the state the step starts from, all held over the step. `out[j]`
+    gets the state after step j, yaw wrapped, then the rest of ROW_FIELDS.
+    """
+    north, east, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust = x
+    c = cos(psi)
+    s = sin(psi)
+    for j in range(out.shape[0]):
+        cn, ce, fx, fy, mz = forcing[row + j]
+        wind_x, wind_y, wind_z = wind_forces(wind, c, s, u, v)
+        (dn, de, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust) = rk4_step(
+            constants, psi, u, v, r, w, nozzle, bucket, throttle, nozzle_cmd, bucket_cmd,
+            cn, ce, wind_x + fx, wind_y + fy, wind_z + mz, dt)
+        north += dn
+        east += de
+        if psi > pi or psi <= -pi:
+            psi = wrap_pi(psi)
+        c = cos(psi)
+        s = sin(psi)
+        out[j, :] = (north, east, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust, c, s,
+                     c * u - s * v, s * u + c * v)
+    x[:] = out[-1, :x.shape[0]]
 
 
 class BoatModel:
-    """Constants of hull and jets, precomputed once; `step` and `integrate` are pure."""
+    """Constants of hull and jets, precomputed once; `step` and the integrators are pure."""
 
     def __init__(self, config: BoatConfig) -> None:
         h = config.hull
@@ -121,15 +396,16 @@ class BoatModel:
         self.lift, self.lift_x = h.stern_lift_ns2pm2, h.stern_lift_x_m
         jc = self.jets
         self.electrical_tau_s = jc.inductance / jc.resistance
-        # Everything the integrators read, in one tuple: one unpack is cheaper than ~30
-        # attribute lookups. The motor's quasi-steady shaft equation is folded into four
-        # coefficients: omega' = drive * duty - lin * omega - coul * tanh - load * omega |omega|.
+        # Everything `rk4_step` reads, in one array: numba converts one array argument
+        # faster than thirty floats. The motor's quasi-steady shaft equation is folded
+        # into four coefficients: omega' = drive * duty - lin * omega - coul * tanh
+        # - load * omega |omega|.
         inv_r, inv_j = 1.0 / jc.resistance, jc.inv_inertia
         # The hull's masses and inertia are folded into the coefficients, so the
         # derivatives come out as accelerations without a division per equation.
         inv_mu, inv_mv, inv_mr = self.inv_mu, self.inv_mv, self.inv_mr
         rho_n = jc.count * jc.rho
-        self._constants = (
+        self.constants: FloatArray = np.array((
             rho_n, jc.reverse_efficiency, jc.flow_per_rad, jc.inv_area,
             rho_n * inv_mu, -rho_n * inv_mv, jc.x_m * self.mv * inv_mr,
             jc.battery_v, jc.back_emf, inv_r,
@@ -141,7 +417,7 @@ class BoatModel:
             self.dr * inv_mr, self.drr * inv_mr, self.munk * inv_mr,
             -self.lift * inv_mv, self.lift_x, self.lift_x * self.mv * inv_mr,
             jc.max_angle_rad, jc.nozzle_slew_radps, jc.bucket_slew_per_s,
-        )
+        ), dtype=np.float64)
         self._dynamic_constants = (
             jc.count * jc.rho, jc.reverse_efficiency, jc.flow_per_rad, jc.inv_area, jc.x_m,
             jc.battery_v, jc.resistance, jc.back_emf, jc.torque_k, jc.inductance, inv_j,
@@ -158,6 +434,10 @@ class BoatModel:
     def integrator_for(self, dt_s: float) -> Integrator:
         """`integrate` (current quasi-steady) or `integrate_dynamic` (current a state)."""
         return self.integrate_dynamic if self.resolves_current(dt_s) else self.integrate
+
+    def steps_integrator_for(self, dt_s: float) -> StepsIntegrator:
+        """`integrate_steps` or, for a step that resolves L/R, `integrate_steps_dynamic`."""
+        return self.integrate_steps_dynamic if self.resolves_current(dt_s) else integrate_steps
 
     def step(
         self, s: BoatState, command: ActuatorCommand, dt_usec: int, forcing: Forcing = CALM
@@ -177,188 +457,35 @@ class BoatModel:
         nozzle0: float, bucket0: float, throttle: float, nozzle_cmd: float, bucket_cmd: float,
         cn: float, ce: float, fx_e: float, fy_e: float, n_e: float, dt: float,
     ) -> StepResult:
-        """One RK4 step in plain floats, the motor current quasi-steady (dt >> L/R).
+        """`rk4_step` of this hull. `current_a` is not read: the current follows the shaft."""
+        return rk4_step(self.constants, psi, u, v, r, w, nozzle0, bucket0, throttle,
+                        nozzle_cmd, bucket_cmd, cn, ce, fx_e, fy_e, n_e, dt)
 
-        `current_a` is not read: the current follows the shaft speed.
+    def integrate_steps_dynamic(
+        self, constants: FloatArray, wind: FloatArray, forcing: FloatArray, row: int,
+        x: FloatArray, throttle: float, nozzle_cmd: float, bucket_cmd: float, dt: float,
+        out: FloatArray,
+    ) -> None:
+        """`integrate_steps` with `integrate_dynamic` (`constants` not read), in Python.
 
-        Returns (d_north, d_east, yaw unwrapped, u, v, r, mean u', mean v', omega,
-        current, nozzle, bucket, thrust) at the end of the step. The servos move at their
-        slew rate inside the step: each RK4 stage sees the nozzle and bucket where they
-        are at that stage's time (start, middle, end), so a larger step does not make the
-        helm act early. Current and external forces are held over the step.
+        Only a motor far slower than the default one, or a step far shorter, makes the
+        world step with the current as a state; it then runs at Python's speed.
         """
-        (rho_n, rev_eff, cq, inv_a, jet_u, jet_v, jet_r, batt_v, ke, inv_r, m_drive, m_lin,
-         m_coul, m_load, inv_smooth, inv_mu, inv_mv, inv_mr, mv_u, mu_v, du, duu, dv, dvv,
-         dr_l, drr, munk, lift_v, lift_x, lift_r, max_angle, nozzle_slew,
-         bucket_slew) = self._constants
-        h = 0.5 * dt
-        nozzle_to, bucket_to = nozzle_cmd * max_angle, bucket_cmd
-        cos, sin, tanh = math.cos, math.sin, math.tanh
-        # Jet coefficients per stage: thrust times jx is the surge acceleration, times jv
-        # the sway acceleration and times jr the yaw acceleration.
-        if nozzle_to == nozzle0 and bucket_to == bucket0:
-            nozzle = nozzle0
-            bucket = bucket0
-            k = (1.0 - bucket) - bucket * rev_eff
-            jx1 = jx2 = jx4 = jet_u * k * cos(nozzle)
-            jv1 = jv2 = jv4 = jet_v * k * sin(nozzle)
-            jr1 = jr2 = jr4 = jet_r * jv1
-        else:
-            k = (1.0 - bucket0) - bucket0 * rev_eff
-            jx1, jv1 = jet_u * k * cos(nozzle0), jet_v * k * sin(nozzle0)
-            n_mid = slew(nozzle0, nozzle_to, nozzle_slew * h)
-            b_mid = slew(bucket0, bucket_to, bucket_slew * h)
-            k = (1.0 - b_mid) - b_mid * rev_eff
-            jx2, jv2 = jet_u * k * cos(n_mid), jet_v * k * sin(n_mid)
-            nozzle = slew(nozzle0, nozzle_to, nozzle_slew * dt)
-            bucket = slew(bucket0, bucket_to, bucket_slew * dt)
-            k = (1.0 - bucket) - bucket * rev_eff
-            jx4, jv4 = jet_u * k * cos(nozzle), jet_v * k * sin(nozzle)
-            jr1, jr2, jr4 = jet_r * jv1, jet_r * jv2, jet_r * jv4
-        drive = m_drive * throttle
-        fx_m, fy_m, n_m = fx_e * inv_mu, fy_e * inv_mv, n_e * inv_mr
-
-        # The derivative is written out once per RK4 stage: a nested function cost a call,
-        # a tuple and its unpacking per stage, a third of the step.
-        # stage 1
-        c = cos(psi)
-        sn = sin(psi)
-        uc = c * cn + sn * ce
-        vc = c * ce - sn * cn
-        ur = u - uc
-        vr = v - vc
-        q = cq * w
-        if ur > 0.0:
-            thrust = q * (q * inv_a - ur)
-            aur = ur
-        else:
-            thrust = q * q * inv_a
-            aur = -ur
-        lift = lift_v * aur * (vr + lift_x * r)
-        n1 = c * u - sn * v
-        e1 = sn * u + c * v
-        u1 = thrust * jx1 + r * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
-        v1 = (thrust * jv1 - r * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
-              + lift + fy_m)
-        r1 = (thrust * jr1 - munk * ur * vr - (dr_l + drr * (r if r > 0.0 else -r)) * r
-              + lift_r * lift + n_m)
-        w1 = (drive - m_lin * w - m_coul * tanh(w * inv_smooth)
-              - m_load * w * (w if w > 0.0 else -w))
-        ra = r + h * r1  # yaw rate at stage 2
-        # stage 2
-        ps = psi + h * r
-        us = u + h * u1
-        vs = v + h * v1
-        rs = ra
-        ws = w + h * w1
-        c = cos(ps)
-        sn = sin(ps)
-        uc = c * cn + sn * ce
-        vc = c * ce - sn * cn
-        ur = us - uc
-        vr = vs - vc
-        q = cq * ws
-        if ur > 0.0:
-            thrust = q * (q * inv_a - ur)
-            aur = ur
-        else:
-            thrust = q * q * inv_a
-            aur = -ur
-        lift = lift_v * aur * (vr + lift_x * rs)
-        n2 = c * us - sn * vs
-        e2 = sn * us + c * vs
-        u2 = thrust * jx2 + rs * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
-        v2 = (thrust * jv2 - rs * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
-              + lift + fy_m)
-        r2 = (thrust * jr2 - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
-              + lift_r * lift + n_m)
-        w2 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
-              - m_load * ws * (ws if ws > 0.0 else -ws))
-        rb = r + h * r2
-        # stage 3
-        ps = psi + h * ra
-        us = u + h * u2
-        vs = v + h * v2
-        rs = rb
-        ws = w + h * w2
-        c = cos(ps)
-        sn = sin(ps)
-        uc = c * cn + sn * ce
-        vc = c * ce - sn * cn
-        ur = us - uc
-        vr = vs - vc
-        q = cq * ws
-        if ur > 0.0:
-            thrust = q * (q * inv_a - ur)
-            aur = ur
-        else:
-            thrust = q * q * inv_a
-            aur = -ur
-        lift = lift_v * aur * (vr + lift_x * rs)
-        n3 = c * us - sn * vs
-        e3 = sn * us + c * vs
-        u3 = thrust * jx2 + rs * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
-        v3 = (thrust * jv2 - rs * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
-              + lift + fy_m)
-        r3 = (thrust * jr2 - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
-              + lift_r * lift + n_m)
-        w3 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
-              - m_load * ws * (ws if ws > 0.0 else -ws))
-        rc = r + dt * r3
-        # stage 4
-        ps = psi + dt * rb
-        us = u + dt * u3
-        vs = v + dt * v3
-        rs = rc
-        ws = w + dt * w3
-        c = cos(ps)
-        sn = sin(ps)
-        uc = c * cn + sn * ce
-        vc = c * ce - sn * cn
-        ur = us - uc
-        vr = vs - vc
-        q = cq * ws
-        if ur > 0.0:
-            thrust = q * (q * inv_a - ur)
-            aur = ur
-        else:
-            thrust = q * q * inv_a
-            aur = -ur
-        lift = lift_v * aur * (vr + lift_x * rs)
-        n4 = c * us - sn * vs
-        e4 = sn * us + c * vs
-        u4 = thrust * jx4 + rs * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
-        v4 = (thrust * jv4 - rs * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
-              + lift + fy_m)
-        r4 = (thrust * jr4 - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
-              + lift_r * lift + n_m)
-        w4 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
-              - m_load * ws * (ws if ws > 0.0 else -ws))
-        sixth = dt / 6.0
-        du_step = sixth * (u1 + 2.0 * (u2 + u3) + u4)
-        dv_step = sixth * (v1 + 2.0 * (v2 + v3) + v4)
-        # psi' = r, so the heading increment is the RK4 average of the stage yaw rates.
-        psi_new = psi + sixth * (r + 2.0 * (ra + rb) + rc)
-        u_new = u + du_step
-        w_new = w + sixth * (w1 + 2.0 * (w2 + w3) + w4)
-        ur_new = u_new - (cos(psi_new) * cn + sin(psi_new) * ce) if cn or ce else u_new
-        q_new = cq * w_new
-        inv_dt = 1.0 / dt
-        return (
-            sixth * (n1 + 2.0 * (n2 + n3) + n4),
-            sixth * (e1 + 2.0 * (e2 + e3) + e4),
-            psi_new,
-            u_new,
-            v + dv_step,
-            r + sixth * (r1 + 2.0 * (r2 + r3) + r4),
-            du_step * inv_dt,
-            dv_step * inv_dt,
-            w_new,
-            (throttle * batt_v - ke * w_new) * inv_r,
-            nozzle,
-            bucket,
-            rho_n * q_new * (q_new * inv_a - (ur_new if ur_new > 0.0 else 0.0)),
-        )
+        north, east, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust = x.tolist()
+        c, s = math.cos(psi), math.sin(psi)
+        for j, (cn, ce, fx, fy, mz) in enumerate(forcing[row:row + len(out)].tolist()):
+            wind_x, wind_y, wind_z = wind_forces(wind, c, s, u, v)
+            (dn, de, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust) = self.integrate_dynamic(
+                psi, u, v, r, w, i, nozzle, bucket, throttle, nozzle_cmd, bucket_cmd, cn, ce,
+                wind_x + fx, wind_y + fy, wind_z + mz, dt)
+            north += dn
+            east += de
+            if psi > pi or psi <= -pi:
+                psi = wrap_pi(psi)
+            c, s = math.cos(psi), math.sin(psi)
+            out[j] = (north, east, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust, c, s,
+                      c * u - s * v, s * u + c * v)
+        x[:] = out[-1, :len(x)]
 
     def integrate_dynamic(
         self, psi: float, u: float, v: float, r: float, w: float, i: float, nozzle0: float,

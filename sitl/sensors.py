@@ -5,20 +5,24 @@ because the link packs IMU and magnetometer into the same HIL_SENSOR message.
 The hull is 3-DOF, so roll and pitch are zero: the accelerometer reads the body
 acceleration (u' - r v, v' + r u) plus -g on z, the gyro reads (0, 0, r).
 
-The sensors take plain floats of the truth, not a BoatState, so the world's loop
-need not build one per sample. Normal deviates are drawn from each Generator in
-blocks, because a Generator call costs about a microsecond whatever its size and
-the simulator needs some fifty deviates per frame: the IMU and the magnetometer work
-out a block of samples' noise (and the IMU's bias walk) with numpy at once, GPS and
-RPM take theirs from a `NormalStream`. Either way a seed fixes the output bit for bit.
+The sensors take the truth as plain floats or, the IMU, as the world's rows of step
+truth, not as a BoatState, so the world's loop need not build one per sample. Normal
+deviates are drawn from each Generator in blocks, because a Generator call costs
+about a microsecond whatever its size and the simulator needs some fifty deviates per
+frame: the IMU works out a frame's samples (and its bias walk) in one compiled call,
+the magnetometer a block of samples' noise with numpy at once, GPS and RPM take
+theirs from a `NormalStream`. Either way a seed fixes the output bit for bit.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 
+import numba
 import numpy as np
+import numpy.typing as npt
 
 from drivers.geo import LocalFrame
 from drivers.samples import GpsFix, ImuSample, MagSample, RpmSample
@@ -27,6 +31,8 @@ from sitl.config import GpsConfig, ImuConfig, MagConfig, RpmSensorConfig
 GRAVITY_MPS2 = 9.80665
 NAN = float("nan")
 NORMAL_BLOCK = 1024
+
+FloatArray = npt.NDArray[np.float64]
 
 
 class NormalStream:
@@ -52,13 +58,39 @@ class NormalStream:
         return self.buffer[pos:end]
 
 
+@numba.njit(cache=True)
+def _imu_readings(
+    normals: FloatArray, first: int, bias: FloatArray, scales: FloatArray, truth: FloatArray,
+    row: int, every: int, column: int, out: FloatArray,
+) -> None:
+    """Fill `out` with (accel x, y, z, gyro x, y, z), one line a sample, walking `bias`.
+
+    Sample k reads the truth in `truth[row + k * every]`, whose columns from `column` on
+    are u, v, r, u', v', and the deviates `normals[first + k]`: 0-2 accel noise, 3-5
+    gyro noise, 6-8 accel bias walk, 9-11 gyro bias walk. `bias` holds the accel biases
+    then the gyro ones; `scales` the walk of each and the noise of each per sample.
+    """
+    accel_walk, gyro_walk, accel_noise, gyro_noise = scales
+    for k in range(out.shape[0]):
+        n = normals[first + k]
+        u, v, r, u_dot, v_dot = truth[row + k * every, column:column + 5]
+        for axis in range(3):
+            bias[axis] += accel_walk * n[6 + axis]
+            bias[3 + axis] += gyro_walk * n[9 + axis]
+        out[k, :] = (u_dot - r * v + bias[0] + accel_noise * n[0],
+                     v_dot + r * u + bias[1] + accel_noise * n[1],
+                     -GRAVITY_MPS2 + bias[2] + accel_noise * n[2],
+                     bias[3] + gyro_noise * n[3], bias[4] + gyro_noise * n[4],
+                     r + bias[5] + gyro_noise * n[5])
+
+
 class Imu:
     """Accelerometer and gyro with white noise and random-walk biases.
 
-    The noise and the bias walk of `block` samples are worked out at once with numpy
-    from the Generator's deviates, in the order a sample-at-a-time model would draw
-    them (12 per sample) and with the same float operations, so the output is the
-    same bit for bit; a sample only adds the truth to a precomputed row.
+    The deviates (12 a sample) are drawn `block` samples at a time; the readings of
+    all the samples of a frame are worked out in one compiled call, in the order and
+    with the float operations of a sample-at-a-time model, so a seed fixes them bit for
+    bit whatever the block.
     """
 
     def __init__(self, config: ImuConfig, period_s: float, rng: np.random.Generator,
@@ -66,46 +98,41 @@ class Imu:
         self.c = config
         self.rng = rng
         self.block = block
-        # Biases at the end of the rows already worked out.
-        self.accel_bias = np.array(config.accel_bias_mps2, dtype=float)
-        self.gyro_bias = np.array(config.gyro_bias_radps, dtype=float)
-        self.accel_walk = config.accel_bias_walk_mps2_rts * math.sqrt(period_s)
-        self.gyro_walk = config.gyro_bias_walk_radps_rts * math.sqrt(period_s)
-        self.accel_noise = config.accel_noise_mps2
-        self.gyro_noise = config.gyro_noise_radps
-        self.rows: list[tuple[float, ...]] = []
+        self.bias = np.array((*config.accel_bias_mps2, *config.gyro_bias_radps), dtype=float)
+        self.scales = np.array((config.accel_bias_walk_mps2_rts * math.sqrt(period_s),
+                                config.gyro_bias_walk_radps_rts * math.sqrt(period_s),
+                                config.accel_noise_mps2, config.gyro_noise_radps))
+        self.normals = np.empty((0, 12))
         self.pos = 0
+        self._readings = np.empty((0, 6))
 
-    def _refill(self) -> None:
-        n = self.rng.standard_normal((self.block, 12))
-        # The walk, summed in order from the carried bias (accumulate adds one at a time).
-        accel_walk = np.vstack((self.accel_bias, self.accel_walk * n[:, 6:9]))
-        gyro_walk = np.vstack((self.gyro_bias, self.gyro_walk * n[:, 9:12]))
-        ab = np.add.accumulate(accel_walk, axis=0)[1:]
-        gb = np.add.accumulate(gyro_walk, axis=0)[1:]
-        self.accel_bias, self.gyro_bias = ab[-1].copy(), gb[-1].copy()
-        sa, sg = self.accel_noise, self.gyro_noise
-        # Columns: accel x bias, x noise, y bias, y noise, z reading, gyro x and y
-        # readings, z bias, z noise; the truth is added to x, y and gyro z per sample.
-        self.rows = list(map(tuple, np.column_stack((
-            ab[:, 0], sa * n[:, 0], ab[:, 1], sa * n[:, 1], -GRAVITY_MPS2 + ab[:, 2] + sa * n[:, 2],
-            gb[:, 0] + sg * n[:, 3], gb[:, 1] + sg * n[:, 4], gb[:, 2], sg * n[:, 5],
-        )).tolist()))
-        self.pos = 0
-
-    def sample(
-        self, time_usec: int, u: float, v: float, r: float, u_dot: float, v_dot: float,
-        valid: bool = True,
-    ) -> ImuSample:
-        """One sample; an invalid one (an IMU outage) carries NaN, as a failed chip reads."""
-        if self.pos == len(self.rows):
-            self._refill()
-        ab0, an0, ab1, an1, az, gx, gy, gb2, gn2 = self.rows[self.pos]
-        self.pos += 1
-        if not valid:
-            return ImuSample(time_usec, (NAN, NAN, NAN), (NAN, NAN, NAN))
-        return ImuSample(time_usec, (u_dot - r * v + ab0 + an0, v_dot + r * u + ab1 + an1, az),
-                         (gx, gy, r + gb2 + gn2))
+    def samples(
+        self, time_usec: int, period_usec: int, truth: FloatArray, row: int, every: int,
+        column: int, count: int, valid: Sequence[bool] = (),
+    ) -> list[ImuSample]:
+        """`count` samples, the first at time_usec and one every period_usec after, of the
+        truth in rows row, row + every, ... of `truth`, whose columns from `column` on are
+        u, v, r, u', v'. Where `valid` (one flag a sample; empty: all valid) is False, an
+        IMU outage, the sample carries NaN, as a failed chip reads."""
+        if self.pos + count > len(self.normals):
+            self.normals = np.concatenate((self.normals[self.pos:], self.rng.standard_normal(
+                (max(self.block, count), 12))))
+            self.pos = 0
+        readings = self._readings
+        if len(readings) != count:
+            readings = self._readings = np.empty((count, 6))
+        _imu_readings(self.normals, self.pos, self.bias, self.scales, truth, row, every, column,
+                      readings)
+        self.pos += count
+        out = []
+        t = time_usec
+        for k, (ax, ay, az, gx, gy, gz) in enumerate(readings.tolist()):
+            if valid and not valid[k]:
+                out.append(ImuSample(t, (NAN, NAN, NAN), (NAN, NAN, NAN)))
+            else:
+                out.append(ImuSample(t, (ax, ay, az), (gx, gy, gz)))
+            t += period_usec
+        return out
 
 
 def earth_field_ned(config: MagConfig) -> tuple[float, float, float]:

@@ -6,9 +6,11 @@ samples taken in the frame (at IMU instants) with the truth at its end. One
 SeedSequence spawns a child Generator per random source in a fixed order, so the
 same seed gives the same run bit for bit.
 
-The loop keeps the truth in local floats and hands the sensors floats: a BoatState
-is built only for `on_step` (the truth CSV) and when `state` is read, because
-building a 14-field frozen dataclass costs as much as a physics step's arithmetic.
+The steps of a frame run in one call of the hull's compiled loop
+(`sitl.hull.integrate_steps`), which leaves the truth after each step in a row of
+floats; the sensors read the rows at IMU instants. A BoatState is built only for
+`on_step` (the truth CSV) and when `state` is read, because building a 14-field
+frozen dataclass costs more than a compiled physics step.
 
 Faults: during a "gps_outage" no fixes are produced; during a "mag_outage" no
 magnetometer samples; during an "imu_outage" the IMU samples are still produced
@@ -28,11 +30,13 @@ from drivers.geo import LocalFrame
 from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample, RpmSample, TruthState
 from sitl.config import BoatConfig, EnvironmentConfig
 from sitl.environment import Environment
-from sitl.hull import BoatModel, BoatState, initial_state, wrap_pi
+from sitl.hull import ROW_FIELDS, STATE_FIELDS, BoatModel, BoatState, initial_state
 from sitl.sensors import Gps, Imu, Magnetometer, RpmSensor
 from sitl.waterjet import RPM_PER_RADPS
 
 FAULT_KINDS = ("gps_outage", "mag_outage", "imu_outage", "gcs_link_loss")
+# The first of the columns of a step's row the IMU reads: u, v, r, u', v'.
+IMU_MOTION = ROW_FIELDS.index("u_mps")
 
 
 @dataclass(frozen=True)
@@ -109,30 +113,34 @@ class World:
         self.gps = Gps(config.gps, self.local, imu_s * self.gps_every, imu_s, gps_rng)
         self.rpm_sensor = RpmSensor(config.rpm_sensor, rpm_rng)
         self.steps_per_imu = self.imu_period_usec // self.step_usec
-        self.integrate = self.model.integrator_for(dt_s)
+        self.integrate_steps = self.model.steps_integrator_for(dt_s)
         self.outages = {kind: tuple((round(f.start_s * 1e6),
                                      round(f.start_s * 1e6) + round(f.duration_s * 1e6))
                                     for f in self.faults if f.kind == kind)
                         for kind in FAULT_KINDS}
+        self._sensor_outages = (self.outages["imu_outage"], self.outages["mag_outage"],
+                                self.outages["gps_outage"])
         start = initial_state(0, math.radians(home.heading_deg))
+        self._time_usec = start.time_usec
         self._state: BoatState | None = start
-        self._truth = _fields(start)
+        self._x = np.array(_fields(start)[1:])  # STATE_FIELDS; integrate_steps updates it
+        self._rows = np.empty((0, len(ROW_FIELDS)))  # ROW_FIELDS after each step of a frame
         c, s = math.cos(start.yaw_rad), math.sin(start.yaw_rad)
         self.gps.record(start.north_m, start.east_m, c * start.u_mps - s * start.v_mps,
                         s * start.u_mps + c * start.v_mps)
 
     @property
     def time_usec(self) -> int:
-        return self._truth[0]
+        return self._time_usec
 
     @property
     def state(self) -> BoatState:
         if self._state is None:
-            self._state = BoatState(*self._truth)
+            self._state = BoatState(self._time_usec, *self._x.tolist())
         return self._state
 
     def fault_active(self, kind: str, time_usec: int | None = None) -> bool:
-        t = self._truth[0] if time_usec is None else time_usec
+        t = self._time_usec if time_usec is None else time_usec
         return any(f.kind == kind and f.active(t) for f in self.faults)
 
     def advance(
@@ -148,57 +156,50 @@ class World:
                 f"{self.imu_period_usec} us, got {duration_usec}"
             )
         throttle, nozzle_cmd, bucket_cmd = _clamped(command)
-        imu: list[ImuSample] = []
+        step, period, steps_per_imu = self.step_usec, self.imu_period_usec, self.steps_per_imu
+        steps = duration_usec // step
+        t = self._time_usec
+        out = self._rows
+        if len(out) != steps:
+            out = self._rows = np.empty((steps, len(ROW_FIELDS)))
+        table, row = self.environment.forcing_table(t, step, steps)
+        self.integrate_steps(self.model.constants, self.environment.wind, table, row, self._x,
+                             throttle, nozzle_cmd, bucket_cmd, step * 1e-6, out)
+        rows = out.tolist()
+        if on_step is not None:
+            for k, truth_row in enumerate(rows, 1):
+                on_step(BoatState(t + k * step, *truth_row[:len(STATE_FIELDS)]))
+        first = t + period
+        end = t + steps * step
+        imu_out, mag_out, gps_out = self._sensor_outages
+        valid = ([not _within(imu_out, when) for when in range(first, end + 1, period)]
+                 if imu_out else ())
+        imu = self.imu.samples(first, period, out, steps_per_imu - 1, steps_per_imu, IMU_MOTION,
+                               steps // steps_per_imu, valid)
         mag: list[MagSample] = []
         gps: list[GpsFix] = []
         rpm: list[RpmSample] = []
-        step, period, steps_per_imu = self.step_usec, self.imu_period_usec, self.steps_per_imu
-        dt = step * 1e-6
-        integrate, forcing_at = self.integrate, self.environment.forcing_at
-        imu_sample, mag_sample = self.imu.sample, self.mag.sample
-        rpm_sample = self.rpm_sensor.sample
+        mag_sample, rpm_sample = self.mag.sample, self.rpm_sensor.sample
         gps_record, gps_sample = self.gps.record, self.gps.sample
-        imu_append, mag_append, rpm_append = imu.append, mag.append, rpm.append
-        imu_out, mag_out, gps_out = (self.outages["imu_outage"], self.outages["mag_outage"],
-                                     self.outages["gps_outage"])
         mag_every, gps_every, rpm_every = self.mag_every, self.gps_every, self.rpm_every
-        cos, sin, pi = math.cos, math.sin, math.pi
-        t, north, east, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust = self._truth
-        # cos and sin of the heading after each step serve the sensors and the next forcing.
-        c = cos(psi)
-        s = sin(psi)
-        for _ in range(duration_usec // period):
-            for _ in range(steps_per_imu):
-                cn, ce, fx, fy, mz = forcing_at(t * 1e-6, c, s, u, v)
-                (dn, de, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust) = integrate(
-                    psi, u, v, r, w, i, nozzle, bucket, throttle, nozzle_cmd, bucket_cmd,
-                    cn, ce, fx, fy, mz, dt)
-                north += dn
-                east += de
-                if psi > pi or psi <= -pi:
-                    psi = wrap_pi(psi)
-                t += step
-                c = cos(psi)
-                s = sin(psi)
-                if on_step is not None:
-                    on_step(BoatState(t, north, east, psi, u, v, r, ud, vd, w, i, nozzle,
-                                      bucket, thrust))
+        for k in range(steps_per_imu - 1, steps, steps_per_imu):
+            (north, east, _, _, _, _, _, _, w, _, _, _, _, c, s, vel_n, vel_e) = rows[k]
+            t += period
             tick = t // period
-            gps_record(north, east, c * u - s * v, s * u + c * v)
-            imu_append(imu_sample(t, u, v, r, ud, vd, not imu_out or not _within(imu_out, t)))
+            gps_record(north, east, vel_n, vel_e)
             if tick % mag_every == 0 and (not mag_out or not _within(mag_out, t)):
-                mag_append(mag_sample(t, c, s))
+                mag.append(mag_sample(t, c, s))
             if tick % gps_every == 0:
                 fix = gps_sample(t, not gps_out or not _within(gps_out, t))
                 if fix is not None:
                     gps.append(fix)
             if tick % rpm_every == 0:
-                rpm_append(rpm_sample(t, w * RPM_PER_RADPS))
-        self._truth = (t, north, east, psi, u, v, r, ud, vd, w, i, nozzle, bucket, thrust)
+                rpm.append(rpm_sample(t, w * RPM_PER_RADPS))
+        self._time_usec = t
         self._state = None
+        (north, east, psi, _, _, r, _, _, _, _, _, _, _, _, _, vel_n, vel_e) = rows[-1]
         lat, lon, alt = self.local.to_geodetic(north, east)
-        truth = TruthState(t, lat, lon, alt, 0.0, 0.0, psi, 0.0, 0.0, r, c * u - s * v,
-                           s * u + c * v, 0.0)
+        truth = TruthState(t, lat, lon, alt, 0.0, 0.0, psi, 0.0, 0.0, r, vel_n, vel_e, 0.0)
         return Frame(t, tuple(imu), tuple(mag), tuple(gps), tuple(rpm), truth)
 
     def truth(self, state: BoatState) -> TruthState:
@@ -237,8 +238,11 @@ def _clamped(command: ActuatorCommand) -> tuple[float, float, float]:
     isfinite = math.isfinite
     if not (isfinite(throttle) and isfinite(nozzle) and isfinite(bucket)):
         raise ValueError(f"actuator command must be finite, got {command}")
-    return (min(max(throttle, 0.0), 1.0), min(max(nozzle, -1.0), 1.0),
-            min(max(bucket, 0.0), 1.0))
+    # As floats, because an int would make numba compile the step loop anew for it; and
+    # by comparisons, a third of the cost of min and max.
+    return (float(throttle) if 0.0 <= throttle <= 1.0 else (0.0 if throttle < 0.0 else 1.0),
+            float(nozzle) if -1.0 <= nozzle <= 1.0 else (-1.0 if nozzle < -1.0 else 1.0),
+            float(bucket) if 0.0 <= bucket <= 1.0 else (0.0 if bucket < 0.0 else 1.0))
 
 
 TRUTH_COLUMNS = (

@@ -8,16 +8,27 @@ import math
 import statistics
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 
 from drivers.samples import ActuatorCommand
 from sitl.config import BoatConfig, EnvironmentConfig, load_boat_config
 from sitl.environment import Environment, WaveFilter
-from sitl.hull import BoatModel, BoatState, Integrator, StepResult, initial_state, wrap_pi
+from sitl.hull import (
+    BoatModel,
+    BoatState,
+    Integrator,
+    StepResult,
+    initial_state,
+    rk4_step,
+    wind_forces,
+    wrap_pi,
+)
 from sitl.validate import (
     check_bucket,
     check_no_thrust,
@@ -186,7 +197,7 @@ def test_waves_are_band_limited_and_scale_with_height(config: BoatConfig,
                                                       model: BoatModel) -> None:
     wave = WaveFilter(config.wave_model, 0.005)
     rng = np.random.default_rng(5)
-    ys = [wave.step(rng.standard_normal(3).tolist())[0] for _ in range(40000)]
+    ys = wave.run(rng.standard_normal((40000, 3)))[:, 0].tolist()
     assert statistics.pstdev(ys) == pytest.approx(1.0, rel=0.15)
     # Band-limited: successive samples are strongly correlated at a 5 ms step.
     lag1 = sum(a * b for a, b in itertools.pairwise(ys)) / sum(y * y for y in ys)
@@ -313,3 +324,32 @@ def test_dynamic_and_quasi_steady_current_agree_on_the_hull(model: BoatModel) ->
     assert dynamic[8] == pytest.approx(quasi[8], rel=2e-3)
     assert dynamic[5] == pytest.approx(quasi[5], rel=2e-3)  # yaw rate
     assert dynamic[10] == quasi[10]  # nozzle
+
+
+@pytest.mark.skipif(numba.config.DISABLE_JIT, reason="NUMBA_DISABLE_JIT: nothing is compiled")
+def test_compiled_step_agrees_with_its_python_source(config: BoatConfig, model: BoatModel) -> None:
+    """numba's build of the step and the wind drag against the same source run as Python
+    (as NUMBA_DISABLE_JIT=1 runs it), over the hard manoeuvre in wind and current."""
+    env = make_env(config, current_speed_mps=0.3, current_towards_deg=90.0, wind_speed_mps=4.0,
+                   wind_towards_deg=200.0)
+    cn, ce = env.current_steady_ned
+
+    def advance(step: Integrator, wind: Callable[..., tuple[float, float, float]],
+                x: tuple[float, ...], command: ActuatorCommand) -> tuple[float, ...]:
+        psi, u, v, r, w, nozzle, bucket = x
+        fx, fy, mz = wind(env.wind, math.cos(psi), math.sin(psi), u, v)
+        return step(model.constants, psi, u, v, r, w, nozzle, bucket, command.throttle,
+                    command.nozzle, command.bucket, cn, ce, fx, fy, mz, 0.01)
+
+    compiled = python = (0.0,) * 7  # yaw, u, v, r, omega, nozzle, bucket
+    worst, turned = 0.0, 0.0
+    for k in range(2000):
+        command = manoeuvre(k * 0.01 // 0.03 * 0.03)
+        a = advance(rk4_step, wind_forces, compiled, command)
+        b = advance(rk4_step.py_func, wind_forces.py_func, python, command)
+        worst = max(worst, *(abs(p - q) / max(1.0, abs(p)) for p, q in zip(a, b, strict=True)))
+        compiled = (wrap_pi(a[2]), *a[3:6], a[8], a[10], a[11])
+        python = (wrap_pi(b[2]), *b[3:6], b[8], b[10], b[11])
+        turned = max(turned, abs(a[5]))
+    assert worst < 1e-12
+    assert turned > 0.5  # the manoeuvre turns hard

@@ -13,8 +13,9 @@ import pytest
 from drivers.geo import LocalFrame
 from drivers.samples import ActuatorCommand, GpsFix
 from sitl.config import BoatConfig, load_boat_config
+from sitl.hull import ROW_FIELDS
 from sitl.sensors import GRAVITY_MPS2, Imu, Magnetometer, earth_field_ned
-from sitl.world import Fault, Frame, Home, World
+from sitl.world import IMU_MOTION, Fault, Frame, Home, World
 
 HOME = Home(37.9838, 23.7275, heading_deg=0.0)
 IDLE = ActuatorCommand(0, 0.0, 0.0, 0.0)
@@ -67,6 +68,11 @@ def test_imu_at_rest_reads_gravity_bias_and_noise(config: BoatConfig) -> None:
         gdiffs = [b - a for a, b in itertools.pairwise(gyro)]
         assert statistics.pstdev(gdiffs) / math.sqrt(2) == pytest.approx(
             config.imu.gyro_noise_radps, rel=0.1)
+
+
+def test_imu_reads_the_motion_columns_of_a_step_row() -> None:
+    assert ROW_FIELDS[IMU_MOTION:IMU_MOTION + 5] == (
+        "u_mps", "v_mps", "r_radps", "u_dot_mps2", "v_dot_mps2")
 
 
 def test_imu_feels_the_acceleration(config: BoatConfig) -> None:
@@ -169,23 +175,30 @@ def test_rpm_sensor_reads_shaft_speed_with_noise(config: BoatConfig) -> None:
 
 
 def test_imu_and_mag_blocks_do_not_change_the_samples(config: BoatConfig) -> None:
-    # The noise is worked out a block at a time; the block size must not show in the output,
-    # and the deviates are the Generator's own sequence in order (12 per IMU, 3 per mag).
-    def imu_run(block: int) -> list[object]:
-        imu = Imu(config.imu, 0.01, np.random.default_rng(5), block=block)
-        return [imu.sample(k, 1.0 + 0.01 * k, -0.2, 0.3, 0.1, -0.05, k % 5 != 0)
-                for k in range(40)]
+    # The noise is drawn a block at a time and the IMU works out a frame's samples in one
+    # call; neither the block nor the samples per call may show in the output, and the
+    # deviates are the Generator's own sequence in order (12 per IMU, 3 per mag).
+    truth = np.array([[1.0 + 0.01 * k, -0.2, 0.3, 0.1, -0.05] for k in range(40)])  # u v r u' v'
+    valid = [k % 5 != 0 for k in range(40)]
+
+    def imu_run(block: int, per_call: int, seed: int = 5) -> list[object]:
+        imu = Imu(config.imu, 0.01, np.random.default_rng(seed), block=block)
+        out: list[object] = []
+        for k in range(0, 40, per_call):
+            count = min(per_call, 40 - k)
+            out += imu.samples(k, 1, truth, k, 1, 0, count, valid[k:k + count])
+        return out
 
     def mag_run(block: int) -> list[object]:
         mag = Magnetometer(config.mag, np.random.default_rng(6), block=block)
         return [mag.sample(k, math.cos(0.1 * k), math.sin(0.1 * k)) for k in range(40)]
 
-    assert imu_run(3) == imu_run(256)
+    assert imu_run(3, 1) == imu_run(256, 3) == imu_run(7, 40)
     assert mag_run(7) == mag_run(256)
-    first = Imu(config.imu, 0.01, np.random.default_rng(5), block=4).sample(1, 0, 0, 0, 0, 0)
+    imu = Imu(config.imu, 0.01, np.random.default_rng(5), block=4)
+    first = imu.samples(1, 1, np.zeros((1, 5)), 0, 1, 0, 1)[0]
     n = np.random.default_rng(5).standard_normal(12)
     walk = config.imu.gyro_bias_walk_radps_rts * math.sqrt(0.01)
     assert first.gyro_radps[0] == (config.imu.gyro_bias_radps[0] + walk * n[9]
                                    + config.imu.gyro_noise_radps * n[3])
-    assert imu_run(3) != [Imu(config.imu, 0.01, np.random.default_rng(6)).sample(
-        k, 1.0 + 0.01 * k, -0.2, 0.3, 0.1, -0.05, k % 5 != 0) for k in range(40)]
+    assert imu_run(3, 1) != imu_run(3, 1, seed=6)

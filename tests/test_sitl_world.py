@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -11,7 +15,7 @@ from drivers.geo import LocalFrame
 from drivers.samples import ActuatorCommand
 from drivers.tomlconfig import ConfigError
 from sitl.config import DEFAULT_CONFIG_PATH, BoatConfig, EnvironmentConfig, load_boat_config
-from sitl.hull import BoatState
+from sitl.hull import BoatModel, BoatState, initial_state
 from sitl.world import Fault, Home, World, truth_csv_header, truth_csv_row
 
 HOME = Home(37.9838, 23.7275, heading_deg=30.0, alt_m=2.0)
@@ -28,6 +32,13 @@ def truth_csv(seed: int, seconds: float = 6.0) -> str:
         frame = world.advance(command, 30000, lambda s: lines.append(truth_csv_row(s)))
         sensors.append((frame.imu, frame.mag, frame.gps, frame.rpm))
     return "\n".join(lines) + "\n" + repr(sensors)
+
+
+def assert_close(a: list[tuple[float, ...]], b: list[tuple[float, ...]]) -> None:
+    """Equal rows but for rounding (numba's libm may round differently from CPython's)."""
+    assert len(a) == len(b)
+    for row_a, row_b in zip(a, b, strict=True):
+        assert row_a == pytest.approx(row_b, rel=1e-12, abs=1e-12)
 
 
 def test_same_seed_gives_identical_output_and_different_seed_differs() -> None:
@@ -170,3 +181,68 @@ def test_commands_beyond_the_actuator_travel_are_clamped() -> None:
     assert wild.state == tame.state
     with pytest.raises(ValueError, match="finite"):
         wild.advance(ActuatorCommand(0, float("nan"), 0.0, 0.0), 30000)
+
+
+@pytest.mark.parametrize(("physics_step_s", "motor_inductance_h"),
+                         [(0.01, None), (0.005, None), (0.01, 1e-2)],
+                         ids=["quasi_steady", "two_steps_per_imu_sample", "current_state"])
+def test_frames_step_the_model_as_its_step_function_does(
+    physics_step_s: float, motor_inductance_h: float | None
+) -> None:
+    # The compiled frame loop, with the forcing table and the wind worked out inside it,
+    # against BoatModel.step with Environment.forcing one step at a time; 10 mH makes the
+    # 10 ms step resolve the motor's L/R, so the current is then a state. A noiseless IMU
+    # shows which step's truth each sample read.
+    config = load_boat_config()
+    quiet = replace(config.imu, accel_noise_mps2=0.0, gyro_noise_radps=0.0,
+                    accel_bias_mps2=(0.0, 0.0, 0.0), gyro_bias_radps=(0.0, 0.0, 0.0),
+                    accel_bias_walk_mps2_rts=0.0, gyro_bias_walk_radps_rts=0.0)
+    config = replace(config, sim=replace(config.sim, physics_step_s=physics_step_s), imu=quiet)
+    if motor_inductance_h is not None:
+        config = replace(config, motor=replace(config.motor, inductance_h=motor_inductance_h))
+    step_usec = config.physics_step_usec
+    rough = replace(ROUGH, current_variation_mps=0.1, current_variation_period_s=5.0)
+    world, spare = (World(config, HOME, seed=4, environment=rough) for _ in range(2))
+    model, env = BoatModel(config), spare.environment  # the same seed: the same wave noise
+    assert model.resolves_current(step_usec * 1e-6) == (motor_inductance_h is not None)
+    s = initial_state(0, math.radians(HOME.heading_deg))
+    stepped: list[BoatState] = []
+    expected: list[BoatState] = []
+    imu = []
+    for k in range(400):  # past a refill of the forcing table
+        command = ActuatorCommand(0, 0.7, math.sin(k * 0.05), 1.0 if 200 <= k < 230 else 0.0)
+        imu.extend(world.advance(command, 30000, stepped.append).imu)
+        for _ in range(30000 // step_usec):
+            s = model.step(s, command, step_usec, env.forcing(s.time_usec * 1e-6, s))
+            expected.append(s)
+    assert [x.time_usec for x in stepped] == [x.time_usec for x in expected]
+    assert_close([astuple_floats(x) for x in stepped], [astuple_floats(x) for x in expected])
+    assert world.state == stepped[-1]
+    at = {x.time_usec: x for x in stepped}
+    assert len(imu) == 1200
+    for sample in imu:
+        x = at[sample.time_usec]
+        assert sample.accel_mps2[:2] == (x.u_dot_mps2 - x.r_radps * x.v_mps,
+                                         x.v_dot_mps2 + x.r_radps * x.u_mps)
+        assert sample.gyro_radps[2] == x.r_radps
+
+
+def astuple_floats(s: BoatState) -> tuple[float, ...]:
+    return (s.north_m, s.east_m, s.yaw_rad, s.u_mps, s.v_mps, s.r_radps, s.u_dot_mps2,
+            s.v_dot_mps2, s.motor_radps, s.motor_current_a, s.nozzle_rad, s.bucket, s.thrust_n)
+
+
+def test_numba_disable_jit_runs_the_same_world() -> None:
+    """NUMBA_DISABLE_JIT=1 runs the compiled functions' source as Python: the same run."""
+    script = ("import sys; sys.path.insert(0, sys.argv[1]); import tests.test_sitl_world as t; "
+              "print(t.truth_csv(11, 1.5))")
+    root = Path(__file__).resolve().parents[1]
+    result = subprocess.run([sys.executable, "-c", script, str(root)], capture_output=True,
+                            text=True, timeout=60, check=True,
+                            env=dict(os.environ, NUMBA_DISABLE_JIT="1"))
+    python, compiled = result.stdout.rstrip("\n"), truth_csv(11, 1.5)
+    rows = [line.split(",") for line in python.split("\n[")[0].splitlines()[1:]]
+    expected = [line.split(",") for line in compiled.split("\n[")[0].splitlines()[1:]]
+    assert [r[0] for r in rows] == [r[0] for r in expected]
+    assert_close([tuple(map(float, r[1:])) for r in rows],
+                 [tuple(map(float, r[1:])) for r in expected])
