@@ -31,12 +31,14 @@ from sitl.link import FrameEncoder  # noqa: E402
 from sitl.world import World  # noqa: E402
 
 
-def bench_physics(sim_seconds: float, repeats: int = 5) -> tuple[float, float]:
-    """Best of `repeats` runs of World.advance (frames not kept, as in a real run), and the
-    cost of encoding a frame."""
+def bench_physics(sim_seconds: float, repeats: int = 5) -> tuple[float, float, float]:
+    """Best of `repeats` runs of World.advance (frames not kept, as in a real run): the
+    realtime factor and the microseconds a frame; and the cost of encoding a frame."""
     config = load_boat_config()
     command = ActuatorCommand(0, 0.6, 0.3, 0.0)
     frames = round(sim_seconds / config.sim.frame_period_s)
+    # The first frame of a process loads (or, with a cold cache, compiles) numba's code.
+    World(config, DEFAULT_HOME, seed=1).advance(command, config.frame_period_usec)
     best = float("inf")
     for _ in range(repeats):
         world = World(config, DEFAULT_HOME, seed=1)
@@ -52,7 +54,7 @@ def bench_physics(sim_seconds: float, repeats: int = 5) -> tuple[float, float]:
     for frame in sample:
         encoder.encode(frame)
     encode_us = (time.perf_counter() - t0) / len(sample) * 1e6
-    return frames * config.sim.frame_period_s / best, encode_us
+    return frames * config.sim.frame_period_s / best, best / frames * 1e6, encode_us
 
 
 def bench_lockstep(sim_seconds: float) -> tuple[float, float, str]:
@@ -108,10 +110,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim-seconds", type=float, default=60.0, help="simulated time per figure")
     args = ap.parse_args()
-    physics, encode_us = bench_physics(args.sim_seconds)
+    physics, frame_us, encode_us = bench_physics(args.sim_seconds)
     print(
         f"physics   World.advance alone:     {physics:8.0f}x real time (goal 2000x, "
-        f"ratio {physics / 2000:.2f})"
+        f"ratio {physics / 2000:.2f}), {frame_us:.1f} us per frame"
     )
     print(f"encode    one frame to a datagram: {encode_us:8.1f} us")
     # Best of 3: the round trip is mostly the kernel waking two processes, which
