@@ -1,7 +1,11 @@
-"""The small frozen values that cross the driver boundary.
+"""The small values that cross the driver boundary.
 
 Everything past `drivers/` sees these, never a pymavlink message, a CAN frame
 or an NMEA sentence. Units are SI unless the field name says otherwise.
+They are values: nothing changes one after it is made (a changed copy comes from
+`dataclasses.replace`). They are not `frozen`, because a frozen dataclass sets
+each field through `object.__setattr__`, about 100 ns a field: a quarter of the
+simulator's frame went into building these. `slots` still refuses a stray field.
 Frames: NED for the world, FRD (forward, right, down) for the body; angles in
 radians; yaw measured from north, clockwise positive (seen from above).
 `time_usec` is the time of the measurement on the source's clock (simulation
@@ -15,20 +19,20 @@ from dataclasses import dataclass
 Vector3 = tuple[float, float, float]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class ImuSample:
     time_usec: int
     accel_mps2: Vector3  # specific force in the body frame (at rest: (0, 0, -9.81))
     gyro_radps: Vector3  # body angular rate
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class MagSample:
     time_usec: int
     field_gauss: Vector3  # magnetic field in the body frame
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class GpsFix:
     time_usec: int
     lat_deg: float
@@ -43,13 +47,13 @@ class GpsFix:
     satellites: int
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class RpmSample:
     time_usec: int
     rpm: float  # jet shaft speed, revolutions per minute
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class ActuatorCommand:
     """What the autopilot asks of the jets; one meaning for every backend.
 
@@ -65,7 +69,7 @@ class ActuatorCommand:
     bucket: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class TruthState:
     """The simulator's ground truth, as HIL_STATE_QUATERNION carries it."""
 

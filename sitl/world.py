@@ -66,7 +66,7 @@ class Home:
     alt_m: float = 0.0
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # a value, not frozen for speed, as drivers/samples.py explains
 class Frame:
     time_usec: int  # end of the frame == time of the last IMU sample
     imu: tuple[ImuSample, ...]  # in time order, the IMU samples whose time is in (start, end]
