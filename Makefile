@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: run test demo lint bench clean
+.PHONY: run test demo lint bench clean warm
 
 # The virtual environment is rebuilt when pyproject.toml changes (a "stale" venv).
 $(STAMP): pyproject.toml
@@ -14,15 +14,20 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test,lint]'
 	@touch $(STAMP)
 
+# The simulator's numba functions compiled into their cache (3-4 s the first time, after
+# a fresh clone or an edit of their source; under a second after), so no run pays it.
+warm: $(STAMP)
+	@$(BIN)/python -m sitl.warm
+
 # The simulator and the autopilot in real time; ground station on UDP 14550. Ctrl-C stops.
-run: $(STAMP)
+run: warm
 	$(BIN)/python -m sitl.run
 
-test: $(STAMP)
+test: warm
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 # One mission, sped up and headless: a summary, a tlog and a plot in runs/demo/.
-demo: $(STAMP)
+demo: warm
 	$(BIN)/python -m sitl.scenario configs/scenarios/square.toml --work-dir runs/demo --plot runs/demo/square.png
 	$(BIN)/python -m autopilot.testbed --plot runs/demo/testbed.png --csv runs/demo/testbed.csv
 
@@ -30,7 +35,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check autopilot sitl drivers tests bench
 	$(BIN)/mypy
 
-bench: $(STAMP)
+bench: warm
 	$(BIN)/python bench/pid.py
 	$(BIN)/python bench/sitl.py
 	$(BIN)/python bench/loop.py

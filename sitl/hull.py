@@ -51,7 +51,7 @@ STATE_FIELDS = ("north_m", "east_m", "yaw_rad", "u_mps", "v_mps", "r_radps", "u_
 ROW_FIELDS = (*STATE_FIELDS, "cos_yaw", "sin_yaw", "vel_north_mps", "vel_east_mps")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # a value, not frozen for speed, as drivers/samples.py explains
 class BoatState:
     """Full truth at one instant. Velocities are over ground in body FRD axes."""
 

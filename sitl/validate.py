@@ -278,7 +278,9 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     if args.json:
         print(json.dumps({"passed": all(c.passed for c in checks),
-                          "checks": {c.name: {"passed": c.passed, "figure": c.figure,
+                          # bool(): under NUMBA_DISABLE_JIT the physics hands back numpy
+                          # floats, and their comparisons numpy bools.
+                          "checks": {c.name: {"passed": bool(c.passed), "figure": c.figure,
                                               "expected": c.expected} for c in checks},
                           "plots": [str(p) for p in plots]}))
     else:

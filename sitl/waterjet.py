@@ -116,15 +116,6 @@ def jet_forces(
     return fx, fy, jc.x_m * fy
 
 
-def slew(current: float, target: float, max_step: float) -> float:
-    delta = target - current
-    if delta > max_step:
-        return current + max_step
-    if delta < -max_step:
-        return current - max_step
-    return target
-
-
 def static_thrust_n(config: BoatConfig, rpm: float) -> float:
     """Thrust of all jets at a steady shaft speed with the hull held still (Fig. A2a)."""
     return thrust_n(JetConstants.of(config), rpm / RPM_PER_RADPS, 0.0)
