@@ -170,9 +170,10 @@ class Autopilot:
                 self.stats.spin_hits += 1
             self._on_sim_datagram(link, datagram)
             answered = clock()
-            # After a frame caught by polling the loop has not run: the ground stations,
-            # the watchdog and the signals get their turn between frames.
-            await asyncio.sleep(0)
+            if spin.loop_due():
+                # Frames caught by polling keep the loop waiting: the ground stations,
+                # the watchdog and the signals get their turn.
+                await asyncio.sleep(0)
 
     def _on_sim_datagram(self, link: MavLink, datagram: bytes) -> None:
         packets = link.decode_raw(datagram)

@@ -292,11 +292,24 @@ class AdaptiveSpin:
     again once an answer, waited for the ordinary way, came within the budget.
     """
 
+    # While answers come by polling the event loop does not run; it gets a turn this often
+    # (signals, the other links), not after every answer: a turn costs a few microseconds.
+    YIELD_EVERY_S = 0.001
+
     def __init__(self, budget_s: float) -> None:
         self.budget_s = budget_s if spinning_pays() else 0.0
         self._active = self.budget_s > 0.0
         self.hits = 0
         self.misses = 0
+        self._loop_ran = time.perf_counter()
+
+    def loop_due(self) -> bool:
+        """Whether the event loop has waited YIELD_EVERY_S since its last turn (then yield)."""
+        now = time.perf_counter()
+        if now - self._loop_ran < self.YIELD_EVERY_S:
+            return False
+        self._loop_ran = now
+        return True
 
     def poll(self, endpoint: UdpEndpoint) -> bytes | None:
         if not self._active:

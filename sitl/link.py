@@ -216,9 +216,10 @@ class SimLink:
             data = spin.poll(endpoint)
             if data is not None and self._take_answer(data, expected, loop.time()):
                 self.stats.spin_hits += 1
-                # The loop has not run while the answers came by polling: signals and
-                # the other tasks get their turn once a frame.
-                await asyncio.sleep(0)
+                if spin.loop_due():
+                    # The loop has not run while the answers came by polling: signals
+                    # and the other tasks get their turn.
+                    await asyncio.sleep(0)
                 continue
             while True:
                 data = await endpoint.recv(max(0.0, sent + opts.retry_s - loop.time()))

@@ -295,6 +295,20 @@ def test_sequential_scalar_position_fusion_equals_the_joint_kalman_update(seed: 
     assert np.array_equal(flt.P, flt.P.T)
 
 
+@given(st.integers(0, 2**32 - 1))
+@settings(max_examples=30, deadline=None)
+def test_position_and_velocity_in_one_update_equal_one_after_the_other(seed: int) -> None:
+    joint, sequential = _filter(), _filter()
+    _correlated(joint, seed)
+    _correlated(sequential, seed)
+    joint.fuse_position_velocity((3.0, -2.0), 2.25, (0.4, 1.1), 0.09)
+    sequential.fuse_position(3.0, -2.0, 2.25)
+    sequential.fuse_velocity(0.4, 1.1, 0.09)
+    assert np.allclose(joint.x, sequential.x, rtol=1e-9, atol=1e-9)
+    assert np.allclose(joint.P, sequential.P, rtol=1e-9, atol=1e-9)
+    assert np.array_equal(joint.P, joint.P.T)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("state", [0, 4, 5])
 def test_hand_written_scalar_update_equals_filterpys(seed: int, state: int) -> None:

@@ -67,6 +67,7 @@ def _selector(*states: int) -> np.ndarray:
 
 _H_POSITION = _selector(N, E)
 _H_VELOCITY = _selector(VN, VE)
+_H_POSITION_VELOCITY = _selector(N, E, VN, VE)
 # IMU samples whose covariance prediction may be done as one (a 30 ms simulator frame).
 COVARIANCE_BATCH_MAX = 3
 _Q_CACHE_SIZE = 16
@@ -299,16 +300,16 @@ class NavFilter:
         # P = P - K S K^T = P - v v^T, in place by BLAS: P^T is the same array in Fortran order.
         _rank_one_update(-1.0, v, v, a=self._PT, overwrite_a=True)
 
-    def _fuse_pair(self, h: np.ndarray, z: tuple[float, float], var: float) -> None:
-        """Fuse a 2-D GPS measurement z = H x + v, R = var I, with filterpy's update.
+    def _fuse(self, h: np.ndarray, z: tuple[float, ...], r_diag: tuple[float, ...]) -> None:
+        """Fuse a GPS measurement z = H x + v, R = diag(r_diag), with filterpy's update.
 
-        At 5 Hz its cost (about 15 us) does not matter, and the library's Joseph-form
-        update is the reference the scalar updates above are checked against.
+        At 5 Hz its cost (about 17 us a call) hardly matters, and the library's
+        Joseph-form update is the reference the scalar updates above are checked against.
         """
         if self._pending_steps:
             self._propagate_p()
         x = np.array(self.x).reshape(DIM_X, 1)
-        x, p = kalman.update(x, self.P, np.array(z), np.eye(2) * var, h)
+        x, p = kalman.update(x, self.P, np.array(z), np.diag(r_diag), h)
         self.x[:] = x[:, 0].tolist()
         # In place, so the views of P stay valid; averaged with its transpose because
         # the Joseph form is symmetric only to rounding, and the scalar updates keep
@@ -317,10 +318,17 @@ class NavFilter:
         self.P *= 0.5
 
     def fuse_position(self, zn: float, ze: float, var: float) -> None:
-        self._fuse_pair(_H_POSITION, (zn, ze), var)
+        self._fuse(_H_POSITION, (zn, ze), (var, var))
 
     def fuse_velocity(self, zn: float, ze: float, var: float) -> None:
-        self._fuse_pair(_H_VELOCITY, (zn, ze), var)
+        self._fuse(_H_VELOCITY, (zn, ze), (var, var))
+
+    def fuse_position_velocity(
+        self, pos: tuple[float, float], pos_var: float, vel: tuple[float, float], vel_var: float
+    ) -> None:
+        """A fix's position and velocity in one update: the same result as one after the
+        other (their errors are independent), for one call of filterpy instead of two."""
+        self._fuse(_H_POSITION_VELOCITY, (*pos, *vel), (pos_var, pos_var, vel_var, vel_var))
 
     def fuse_yaw(self, y: float, var: float) -> None:
         """Fuse a heading measurement by its wrapped innovation y (from `yaw_innovation`)."""

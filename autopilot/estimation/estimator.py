@@ -171,11 +171,20 @@ class Estimator:
             lag_s = (self._imu_usec - s.time_usec) * 1e-6 + self.config.gps_delay_s
             north += flt.x[VN] * lag_s
             east += flt.x[VE] * lag_s
-        notes = [
-            self._gps_position(north, east, pos_var, s.time_usec),
-            self._gps_velocity(s.vel_north_mps, s.vel_east_mps),
-        ]
-        joined = "; ".join(n for n in notes if n is not None)
+        # Both gates look at the innovations before either is fused; what they pass goes
+        # into one update, the same as fusing position then velocity.
+        position_ok, position_note = self._gate_gps_position(north, east, pos_var, s.time_usec)
+        velocity = (s.vel_north_mps, s.vel_east_mps)
+        velocity_ok, velocity_note = self._gate_gps_velocity(*velocity)
+        if position_ok and velocity_ok:
+            flt.fuse_position_velocity((north, east), pos_var, velocity, self._gps_vel_var)
+        elif position_ok:
+            flt.fuse_position(north, east, pos_var)
+        elif velocity_ok:
+            flt.fuse_velocity(*velocity, self._gps_vel_var)
+        if position_ok:
+            self._gps_fused_usec = s.time_usec
+        joined = "; ".join(n for n in (position_note, velocity_note) if n is not None)
         return joined or None
 
     def on_mag(self, s: MagSample) -> str | None:
@@ -318,40 +327,41 @@ class Estimator:
 
     # --- internals ---------------------------------------------------------------------------
 
-    def _gps_position(self, north: float, east: float, var: float, time_usec: int) -> str | None:
+    def _gate_gps_position(
+        self, north: float, east: float, var: float, time_usec: int
+    ) -> tuple[bool, str | None]:
+        """Whether to fuse the fix's position, and what to say; a lock-out resets to it."""
         flt = self._filter
         yn, ye, s00, s01, s11 = flt.position_innovation(north, east, var)
         rejected = self._gps_pos_gate.test(nis_2d(yn, ye, s00, s01, s11))
         if rejected is None:
-            flt.fuse_position(north, east, var)
-            self._gps_fused_usec = time_usec
-            return None
+            return True, None
         self.counters["gps_pos_gated"] += 1
         if not self._gps_pos_gate.locked_out:
-            return self._note(rejected)
+            return False, self._note(rejected)
         self._gps_pos_gate.clear()
         flt.reset({N: north, E: east}, max(var, self.config.gps_reset_pos_std_m**2))
         self._gps_fused_usec = time_usec
         self.counters["gps_pos_resets"] += 1
-        return self._note(
+        return False, self._note(
             f"GPS position reset to the fix after {self.config.gps_reset_after}"
             f" rejections (jump {math.hypot(yn, ye):.1f} m)"
         )
 
-    def _gps_velocity(self, vn: float, ve: float) -> str | None:
+    def _gate_gps_velocity(self, vn: float, ve: float) -> tuple[bool, str | None]:
+        """Whether to fuse the fix's velocity, and what to say; a lock-out resets to it."""
         flt = self._filter
         yn, ye, s00, s01, s11 = flt.velocity_innovation(vn, ve, self._gps_vel_var)
         rejected = self._gps_vel_gate.test(nis_2d(yn, ye, s00, s01, s11))
         if rejected is None:
-            flt.fuse_velocity(vn, ve, self._gps_vel_var)
-            return None
+            return True, None
         self.counters["gps_vel_gated"] += 1
         if not self._gps_vel_gate.locked_out:
-            return self._note(rejected)
+            return False, self._note(rejected)
         self._gps_vel_gate.clear()
         flt.reset({VN: vn, VE: ve}, max(self._gps_vel_var, self.config.gps_reset_vel_std_mps**2))
         self.counters["gps_vel_resets"] += 1
-        return self._note(
+        return False, self._note(
             f"GPS velocity reset to the fix after {self.config.gps_reset_after}"
             f" rejections (jump {math.hypot(yn, ye):.2f} m/s)"
         )

@@ -24,7 +24,7 @@ MAV_STATE_CRITICAL = 5
 NAN = math.nan
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # a value, not frozen: ~50 fields, built on every telemetry tick
 class VehicleSnapshot:
     """Everything telemetry shows, at one instant. NaN means unknown.
 
