@@ -99,3 +99,17 @@ def test_adaptive_spin_with_no_budget_never_polls():
     script = _Scripted([b"a"])
     spin.answered_after(0.0)
     assert spin.poll(cast(UdpEndpoint, script)) is None and script.polls == 0
+
+
+def test_the_event_loop_gets_a_turn_once_a_millisecond_while_answers_come_by_polling(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    now = [100.0]
+    monkeypatch.setattr(time, "perf_counter", lambda: now[0])
+    spin = AdaptiveSpin(0.002)
+    assert not spin.loop_due()  # the loop has just run
+    now[0] += 0.0005
+    assert not spin.loop_due()
+    now[0] += 0.0006
+    assert spin.loop_due()
+    assert not spin.loop_due()  # its turn resets the wait
