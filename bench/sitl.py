@@ -6,7 +6,9 @@ Prints simulated seconds per wall-clock second (the realtime factor) for
 `World.advance` alone (best of 5) and for `python -m sitl --lockstep` against a
 minimal peer in this process (the simulator runs in its own), answering every
 frame with the fast codec (best of 3, all three printed). Goals: physics >= 2000x,
-lockstep >= 200x.
+lockstep >= 200x. The goal's peer sleeps in recvfrom between frames; the same peer
+polling its socket instead, as the autopilot does, shows what the kernel's wake-up
+of a sleeping process costs.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -57,10 +60,23 @@ def bench_physics(sim_seconds: float, repeats: int = 5) -> tuple[float, float, f
     return frames * config.sim.frame_period_s / best, best / frames * 1e6, encode_us
 
 
-def bench_lockstep(sim_seconds: float) -> tuple[float, float, str]:
+def _poll_recvfrom(sock: socket.socket, timeout_s: float) -> tuple[bytes, Any]:
+    """recvfrom without sleeping: the peer spins on a non-blocking socket."""
+    deadline = time.perf_counter() + timeout_s
+    while True:
+        try:
+            return sock.recvfrom(65536)
+        except BlockingIOError:
+            if time.perf_counter() > deadline:
+                raise TimeoutError from None
+
+
+def bench_lockstep(sim_seconds: float, polling_peer: bool = False) -> tuple[float, float, str]:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(10.0)
+    if polling_peer:
+        sock.setblocking(False)
     port = sock.getsockname()[1]
     proc = subprocess.Popen(
         [
@@ -86,7 +102,7 @@ def bench_lockstep(sim_seconds: float) -> tuple[float, float, str]:
     try:
         while frames < expected:
             try:
-                data, addr = sock.recvfrom(65536)
+                data, addr = _poll_recvfrom(sock, 10.0) if polling_peer else sock.recvfrom(65536)
             except TimeoutError:
                 break
             if started is None:
@@ -126,6 +142,13 @@ def main() -> None:
         f"all: {', '.join(f'{r[0]:.0f}x' for r in runs)}"
     )
     print(f"          simulator's own summary: {line}")
+    polled = [bench_lockstep(args.sim_seconds, polling_peer=True) for _ in range(3)]
+    polled_rtf, polled_frame_us, _ = max(polled)
+    print(
+        f"          the same peer polling, not sleeping: {polled_rtf:.0f}x real time, best "
+        f"of 3, {polled_frame_us:.0f} us per frame: its wake-up took "
+        f"{per_frame_us - polled_frame_us:.0f} us of each frame"
+    )
 
 
 if __name__ == "__main__":
