@@ -79,7 +79,7 @@ def safe_command(time_usec: int) -> ActuatorCommand:
     return ActuatorCommand(time_usec, 0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every frame: a value, not frozen (drivers/samples.py)
 class VehicleOutput:
     command: ActuatorCommand
     setpoint: Setpoint | None  # what the loops were given; None in manual modes or disarmed

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every frame: a value, not frozen (drivers/samples.py)
 class NavState:
     """The estimator's belief, in the local NED frame anchored at the origin (home).
 
@@ -30,7 +30,7 @@ class NavState:
         return self.position_healthy and self.heading_healthy
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every frame: a value, not frozen (drivers/samples.py)
 class Setpoint:
     """What guidance asks of the two loops.
 

@@ -145,7 +145,7 @@ def encode_actuators(
 # ---------------------------------------------------------------- decoders
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every frame: a value, not frozen (drivers/samples.py)
 class SensorDecode:
     time_usec: int  # of the message, valid samples or not: lockstep answers it
     imu: ImuSample | None
@@ -238,7 +238,7 @@ _NEUTRAL = ActuatorCommand(0, 0.0, 0.0, 0.0)
 _LIMITS = (("throttle", 0.0, 1.0), ("nozzle", -1.0, 1.0), ("bucket", 0.0, 1.0))
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every frame: a value, not frozen (drivers/samples.py)
 class ActuatorDecode:
     command: ActuatorCommand
     mode: int

@@ -32,7 +32,7 @@ _HEADING_PARAMS = frozenset({"HDG_KP", "HDG_KI", "HDG_KD", "HDG_FORM"})
 _RPM_PARAMS = frozenset({"RPM_KP", "RPM_KI"})
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every frame: a value, not frozen (drivers/samples.py)
 class LoopTerms:
     """One loop's last step, as PID_TUNING reports it (desired, achieved, FF, P, I, D)."""
 

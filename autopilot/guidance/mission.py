@@ -38,7 +38,7 @@ NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_R
 _MAX_WALK = 10_000
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every frame: a value, not frozen (drivers/samples.py)
 class MissionTarget:
     """The current NAV item as guidance flies it."""
 

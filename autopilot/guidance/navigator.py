@@ -34,7 +34,7 @@ class Task(Enum):
     HEADING = "heading"  # guided: hold a heading and a speed
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made every frame: a value, not frozen (drivers/samples.py)
 class GuidanceOutput:
     setpoint: Setpoint
     events: tuple[GuidanceEvent, ...] = ()
