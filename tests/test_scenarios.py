@@ -119,7 +119,9 @@ def test_the_realtime_factor_is_the_rate_of_the_run_with_the_startup_apart(
 ) -> None:
     assert square["startup_wall_s"] > 0.0  # the processes took some time to come up
     assert square["wall_time_s"] > 0.0
-    assert square["realtime_factor"] == round(square["sim_time_s"] / square["wall_time_s"], 1)
+    # Both are rounded in the JSON, the factor from the unrounded wall time.
+    rate = square["sim_time_s"] / square["wall_time_s"]
+    assert square["realtime_factor"] == pytest.approx(rate, abs=0.1 + rate * 1e-3)
 
 
 def test_heading_step_of_90_degrees_overshoots_less_than_10_percent(
