@@ -5,7 +5,8 @@
 Prints simulated seconds per wall-clock second (the realtime factor) for
 `World.advance` alone (best of 5) and for `python -m sitl --lockstep` against a
 minimal peer in this process (the simulator runs in its own), answering every
-frame with the fast codec (best of 3, all three printed). Goals: physics >= 2000x,
+frame with the fast codec (best of 3, all three printed): it checks and splits the
+packets and reads only the time to answer. Goals: physics >= 2000x,
 lockstep >= 200x. The goal's peer sleeps in recvfrom between frames; the same peer
 polling its socket instead, as the autopilot does, shows what the kernel's wake-up
 of a sleeping process costs.
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import os
 import socket
+import struct
 import subprocess
 import sys
 import time
@@ -25,7 +27,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from drivers.hil import decode_frame, encode_actuators  # noqa: E402
+from drivers.hil import HIL_SENSOR, encode_actuators  # noqa: E402
 from drivers.mavlink import Encoder, Parser  # noqa: E402
 from drivers.samples import ActuatorCommand  # noqa: E402
 from sitl.cli import DEFAULT_HOME  # noqa: E402
@@ -58,6 +60,9 @@ def bench_physics(sim_seconds: float, repeats: int = 5) -> tuple[float, float, f
         encoder.encode(frame)
     encode_us = (time.perf_counter() - t0) / len(sample) * 1e6
     return frames * config.sim.frame_period_s / best, best / frames * 1e6, encode_us
+
+
+_TIME_USEC = struct.Struct("<Q")
 
 
 def _poll_recvfrom(sock: socket.socket, timeout_s: float) -> tuple[bytes, Any]:
@@ -96,6 +101,7 @@ def bench_lockstep(sim_seconds: float, polling_peer: bool = False) -> tuple[floa
         text=True,
     )
     parser, encoder = Parser(), Encoder(1, 191)
+    sensor_id = HIL_SENSOR.msgid
     frames = 0
     expected = round(sim_seconds / load_boat_config().sim.frame_period_s)
     started = None
@@ -107,9 +113,12 @@ def bench_lockstep(sim_seconds: float, polling_peer: bool = False) -> tuple[floa
                 break
             if started is None:
                 started = time.perf_counter()
-            t = decode_frame(parser.feed_raw(data), truth=False).last_sensor_usec
-            if t is None:
+            # Minimal: the packets checked and split, then only the time the answer needs,
+            # that of the last HIL_SENSOR (time_usec leads its payload).
+            sensors = [raw.payload for raw in parser.feed_raw(data) if raw.spec.msgid == sensor_id]
+            if not sensors:
                 continue
+            (t,) = _TIME_USEC.unpack_from(sensors[-1])
             sock.sendto(encode_actuators(encoder, ActuatorCommand(t, 0.6, 0.3, 0.0)), addr)
             frames += 1
         wall = time.perf_counter() - (started or time.perf_counter())
