@@ -40,7 +40,7 @@ from autopilot.vehicle import SEVERITY_WARNING, Vehicle
 from drivers.hil import HilFrame, decode_frame, encode_actuators
 from drivers.mavlink import Encoder
 from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample, RpmSample
-from drivers.udp import AdaptiveSpin, UdpEndpoint
+from drivers.udp import AdaptiveSpin, UdpEndpoint, let_the_loop_run
 
 COMPID_AUTOPILOT = 1
 WATCHDOG_PERIOD_S = 0.1
@@ -157,10 +157,16 @@ class Autopilot:
     async def _sim_rx(self, link: MavLink) -> None:
         spin = AdaptiveSpin(self.config.links.sim_spin_us * 1e-6)
         endpoint = link.endpoint
+        # A ground station's datagram cuts a spin short: its command takes effect before
+        # the next frame, as it would if the loop had been waiting.
+        ground_stations = [gcs.endpoint for gcs in self.gcs_links]
         clock = time.perf_counter
         answered = clock()
         while True:
-            datagram = spin.poll(endpoint)
+            datagram = spin.poll(endpoint, ground_stations)
+            if datagram is None and spin.interrupted:
+                await let_the_loop_run()
+                continue
             if datagram is None:
                 datagram = await endpoint.recv()
                 if datagram is None:
@@ -171,9 +177,9 @@ class Autopilot:
             self._on_sim_datagram(link, datagram)
             answered = clock()
             if spin.loop_due():
-                # Frames caught by polling keep the loop waiting: the ground stations,
-                # the watchdog and the signals get their turn.
-                await asyncio.sleep(0)
+                # Frames caught by polling keep the loop waiting: the watchdog and the
+                # signals get their turn.
+                await let_the_loop_run()
 
     def _on_sim_datagram(self, link: MavLink, datagram: bytes) -> None:
         packets = link.decode_raw(datagram)
@@ -191,8 +197,12 @@ class Autopilot:
             self._resume_from_free_run(frame)
         self._last_frame_wall = time.monotonic()
         self.stats.frames += 1
-        self._feed(frame)
-        self._run_due_ticks()
+        try:
+            self._feed(frame)
+            self._run_due_ticks()
+        except BaseException:
+            link.log_received(packets)  # the frame that broke it belongs in the log
+            raise
         command = self.vehicle.command
         reply = ActuatorCommand(last_sensor, command.throttle, command.nozzle, command.bucket)
         link.answer(packets, encode_actuators(self.sim_encoder, reply))

@@ -11,9 +11,11 @@ from __future__ import annotations
 import asyncio
 import collections
 import os
+import select
 import socket
 import time
 import typing
+from collections.abc import Sequence
 from dataclasses import dataclass
 from types import TracebackType
 
@@ -120,7 +122,11 @@ class UdpEndpoint(asyncio.DatagramProtocol):
         # because asyncio's wrapper of the socket refuses recvfrom. Both read one queue;
         # the transport shrugs off a read that `poll` left empty.
         wrapped = transport.get_extra_info("socket")
-        endpoint._sock = socket.fromfd(wrapped.fileno(), wrapped.family, wrapped.type)
+        try:
+            endpoint._sock = socket.fromfd(wrapped.fileno(), wrapped.family, wrapped.type)
+        except OSError as exc:
+            transport.close()
+            raise LinkError(f"{url}: cannot share the socket: {exc.strerror or exc}") from None
         endpoint._sock.setblocking(False)
         return endpoint
 
@@ -183,13 +189,15 @@ class UdpEndpoint(asyncio.DatagramProtocol):
     def recv_nowait(self) -> bytes | None:
         return self._queue.popleft() if self._queue else None
 
-    def poll(self, budget_s: float) -> bytes | None:
+    def poll(self, budget_s: float, watch: Sequence[UdpEndpoint] = ()) -> bytes | None:
         """The next datagram if one arrives within `budget_s`, waited for without sleeping.
 
         A lockstep peer answers in less time than the kernel takes to wake a process
         that went to sleep waiting for it (tens of microseconds, more on a virtual
         machine), so a short spin saves a wake-up on every frame. The event loop does
-        not run meanwhile: callers bound the budget and yield between polls.
+        not run meanwhile: callers bound the budget and yield between polls. The spin
+        also ends, with None, as soon as an endpoint of `watch` has something to read,
+        so that its task is not kept waiting.
         """
         if self._queue:
             return self._queue.popleft()
@@ -202,7 +210,7 @@ class UdpEndpoint(asyncio.DatagramProtocol):
             try:
                 data, addr = sock.recvfrom(MAX_DATAGRAM_BYTES)
             except (BlockingIOError, InterruptedError):
-                if clock() >= deadline:
+                if clock() >= deadline or (watch and any_pending(watch)):
                     return None
                 continue
             except OSError as exc:
@@ -212,6 +220,15 @@ class UdpEndpoint(asyncio.DatagramProtocol):
             if self.url.scheme == "udpin":
                 self.peer = addr
             return data
+
+    def pending(self) -> bool:
+        """Whether a datagram waits, queued or still in the socket."""
+        if self._queue:
+            return True
+        sock = self._sock
+        if sock is None or self._closed:
+            return False
+        return bool(select.select([sock], [], [], 0.0)[0])
 
     async def recv(self, timeout: float | None = None) -> bytes | None:
         """The next datagram, or None after `timeout` seconds (or once closed)."""
@@ -278,9 +295,26 @@ async def open_udp(url: ConnectionUrl | str, queue_size: int = 1024) -> UdpEndpo
     return await UdpEndpoint.open(url, queue_size)
 
 
+def any_pending(endpoints: Sequence[UdpEndpoint]) -> bool:
+    return any(endpoint.pending() for endpoint in endpoints)
+
+
 def spinning_pays() -> bool:
     """Whether waiting by polling can ever win: only with a core to spare for the peer."""
-    return len(os.sched_getaffinity(0)) >= 2
+    # sched_getaffinity (the cores this process may use) is Linux's; elsewhere, all of them.
+    usable = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    return (len(usable) if usable is not None else os.cpu_count() or 1) >= 2
+
+
+async def let_the_loop_run() -> None:
+    """Give the event loop the turns a datagram it reads needs to reach its task.
+
+    In the first turn the transport reads the socket and wakes the waiting task, which
+    runs in the second; a task that yields once would be resumed before it, being
+    first in the queue. Three yields let every such task run before the caller goes on.
+    """
+    for _ in range(3):
+        await asyncio.sleep(0)
 
 
 class AdaptiveSpin:
@@ -289,7 +323,8 @@ class AdaptiveSpin:
     Polling pays only while the answers come within `budget_s` of asking; a peer that
     runs in real time, or one that is slow for a while, would make every poll burn
     its budget first. So the spin stops after one poll comes back empty and starts
-    again once an answer, waited for the ordinary way, came within the budget.
+    again once an answer, waited for the ordinary way, came within the budget. A poll
+    cut short by a watched endpoint (`interrupted`) is no miss.
     """
 
     # While answers come by polling the event loop does not run; it gets a turn this often
@@ -297,10 +332,11 @@ class AdaptiveSpin:
     YIELD_EVERY_S = 0.001
 
     def __init__(self, budget_s: float) -> None:
-        self.budget_s = budget_s if spinning_pays() else 0.0
+        self.budget_s = budget_s if budget_s > 0.0 and spinning_pays() else 0.0
         self._active = self.budget_s > 0.0
         self.hits = 0
         self.misses = 0
+        self.interrupted = False
         self._loop_ran = time.perf_counter()
 
     def loop_due(self) -> bool:
@@ -311,15 +347,18 @@ class AdaptiveSpin:
         self._loop_ran = now
         return True
 
-    def poll(self, endpoint: UdpEndpoint) -> bytes | None:
+    def poll(self, endpoint: UdpEndpoint, watch: Sequence[UdpEndpoint] = ()) -> bytes | None:
+        self.interrupted = False
         if not self._active:
             return None
-        data = endpoint.poll(self.budget_s)
-        if data is None:
+        data = endpoint.poll(self.budget_s, watch)
+        if data is not None:
+            self.hits += 1
+        elif watch and any_pending(watch):
+            self.interrupted = True
+        else:
             self._active = False
             self.misses += 1
-        else:
-            self.hits += 1
         return data
 
     def answered_after(self, waited_s: float) -> None:

@@ -26,6 +26,7 @@ from sitl.world import Fault, Home, World, truth_csv_header, truth_csv_row
 
 DEFAULT_CONNECT = "udpout:127.0.0.1:14560"
 DEFAULT_HOME = Home(lat_deg=37.9838, lon_deg=23.7275, heading_deg=0.0)
+MAX_SPIN_US = 100_000.0  # --spin-us: a missed poll holds the event loop this long
 FAULT_KINDS = ("gps_outage", "mag_outage", "imu_outage", "gcs_link_loss")
 
 
@@ -161,7 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=2000.0,
         help="lockstep: poll this long for each answer before sleeping, which saves a "
-        "process wake-up per frame; 0 never polls (default 2000)",
+        "process wake-up per frame; 0 never polls, at most 100000 (default 2000)",
     )
     p.add_argument("--peer-timeout", metavar="S", type=float, default=5.0,
                    help="lockstep: give up, exit 1, when the peer is silent this long "
@@ -204,8 +205,9 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
                             *(("--pause-at", t, 0.0) for t in args.pause_at)):  # fmt: skip
         if value is not None and not (math.isfinite(value) and value > lo):
             raise UsageError(f"{name}: must be a positive number, got {value}")
-    if not (math.isfinite(args.spin_us) and args.spin_us >= 0.0):
-        raise UsageError(f"--spin-us: must be a number >= 0, got {args.spin_us}")
+    # A poll holds the event loop (signals, resends) for its whole budget when it misses.
+    if not (math.isfinite(args.spin_us) and 0.0 <= args.spin_us <= MAX_SPIN_US):
+        raise UsageError(f"--spin-us: must be 0..{MAX_SPIN_US:g}, got {args.spin_us}")
     if args.pause_at and not args.lockstep:
         raise UsageError("--pause-at: needs --lockstep")
     if args.seed is not None and args.seed < 0:

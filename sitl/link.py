@@ -36,7 +36,7 @@ from drivers.hil import (
 )
 from drivers.mavlink import Encoder, Parser
 from drivers.samples import ActuatorCommand, MagSample
-from drivers.udp import AdaptiveSpin, UdpEndpoint
+from drivers.udp import AdaptiveSpin, UdpEndpoint, let_the_loop_run
 
 
 class SimulatedWorld(Protocol):
@@ -219,7 +219,7 @@ class SimLink:
                 if spin.loop_due():
                     # The loop has not run while the answers came by polling: signals
                     # and the other tasks get their turn.
-                    await asyncio.sleep(0)
+                    await let_the_loop_run()
                 continue
             while True:
                 data = await endpoint.recv(max(0.0, sent + opts.retry_s - loop.time()))
@@ -255,6 +255,10 @@ class SimLink:
         deadline = started
         while not self._done():
             datagram, _ = self._step()
+            if self.stats.frames == 1:
+                # The schedule starts with the first frame: that step may have loaded or
+                # compiled the world's numba code, seconds on a cold cache.
+                deadline = loop.time()
             self.endpoint.send(datagram)
             if self.after_send is not None:
                 self.after_send()

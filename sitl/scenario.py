@@ -293,7 +293,7 @@ class Runner:
         await self._until(
             lambda: self._pauses_seen > self._resumes,
             "the simulator did not pause",
-            silence_s=PAUSE_SILENCE_S,
+            pausing=True,
         )
 
     def _resume(self) -> None:
@@ -302,7 +302,7 @@ class Runner:
         self._sim.popen.send_signal(signal.SIGUSR1)
 
     async def _until(
-        self, condition: Any, timeout_reason: str | None, silence_s: float = 0.1
+        self, condition: Any, timeout_reason: str | None, pausing: bool = False
     ) -> None:
         """Receive until `condition()`; the simulator ending first ends the wait.
 
@@ -321,7 +321,10 @@ class Runner:
                 )
             if timeout_reason is not None and time.monotonic() > deadline:
                 raise RunFailed(f"{timeout_reason} in {STEP_TIMEOUT_S:g} s")
-            await self._pump(silence_s)
+            # Waiting for a pause, a short silence is the cue to read the simulator's log;
+            # before the first frame, silence only means the processes are still starting.
+            quick = pausing and self._first_frame_wall is not None
+            await self._pump(PAUSE_SILENCE_S if quick else 0.1)
 
     async def _pump(self, timeout_s: float) -> None:
         """One receive: record what came, answer mission requests, send heartbeats."""
@@ -348,8 +351,10 @@ class Runner:
                 text = f.read()
         except FileNotFoundError:
             return
-        self._sim_log_offset += len(text)
-        self._pauses_seen += text.count(b"sitl: paused at")
+        # Whole lines only: a line caught half-written is read again, whole, next time.
+        complete = text[: text.rfind(b"\n") + 1]
+        self._sim_log_offset += len(complete)
+        self._pauses_seen += complete.count(b"sitl: paused at")
 
     def _gcs_link_down(self, time_usec: int) -> bool:
         t = time_usec * 1e-6

@@ -291,3 +291,24 @@ def test_simulator_frames_sent_back_to_back_are_caught_by_polling_unless_turned_
     exchange = ("HIL_SENSOR", "HIL_ACTUATOR_CONTROLS")
     kinds = [m.get_type() for m in logged if m.get_type() in exchange]
     assert kinds[:4] == ["HIL_SENSOR", "HIL_SENSOR", "HIL_SENSOR", "HIL_ACTUATOR_CONTROLS"]
+
+
+@pytest.mark.parametrize("spin_us", [1000.0, 0.0])
+def test_a_ground_station_command_takes_effect_within_a_frame_or_two_in_lockstep(
+    tmp_path: Path, spin_us: float
+) -> None:
+    """Polling for the next frame must not keep a ground station waiting for the loop."""
+    with Autopilot(tmp_path, config_text=f"[links]\nsim_spin_us = {spin_us}\n") as ap:
+        ap.sync()
+        ap.run(20)
+        for _ in range(10):
+            since = ap.mark()
+            ap.send_gcs(command_long(mav.MAV_CMD_REQUEST_MESSAGE, 148.0))  # AUTOPILOT_VERSION
+            frames = 0
+            while not any(m.get_type() == "COMMAND_ACK" for m in ap.gcs_inbox[since:]):
+                assert frames < 50, "no COMMAND_ACK"
+                ap.step()
+                frames += 1
+            # The frame sent right after the command may race it; the next one may not.
+            assert frames <= 2
+        assert ap.stop() == 0

@@ -307,6 +307,7 @@ def test_sigterm_stops_cleanly_with_a_summary():
     [
         (["--speedup", "-1"], "--speedup"),
         (["--spin-us", "-5"], "--spin-us"),
+        (["--spin-us", "1e7"], "--spin-us: must be 0..100000"),
         (["--speedup", "2", "--lockstep"], "not allowed with"),
         (["--connect", "tcp:127.0.0.1:5760"], "not supported yet"),
         (["--connect", "udpout:nowhere"], "expected udpin"),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import os
 import time
 from typing import cast
 
@@ -74,7 +75,7 @@ class _Scripted:
         self.answers = answers
         self.polls = 0
 
-    def poll(self, budget_s: float) -> bytes | None:
+    def poll(self, budget_s: float, watch: object = ()) -> bytes | None:
         self.polls += 1
         return self.answers.pop(0)
 
@@ -113,3 +114,36 @@ def test_the_event_loop_gets_a_turn_once_a_millisecond_while_answers_come_by_pol
     now[0] += 0.0006
     assert spin.loop_due()
     assert not spin.loop_due()  # its turn resets the wait
+
+
+def test_a_poll_ends_as_soon_as_a_watched_endpoint_has_something_to_read():
+    async def scenario() -> None:
+        async with (
+            await UdpEndpoint.open("udpin:127.0.0.1:0") as sim,
+            await UdpEndpoint.open("udpin:127.0.0.1:0") as gcs,
+            await UdpEndpoint.open(f"udpout:127.0.0.1:{gcs.local_address[1]}") as station,
+        ):
+            assert not gcs.pending()
+            station.send(b"command")
+            started = time.perf_counter()
+            spin = AdaptiveSpin(5.0)  # a budget far longer than the test may take
+            assert spin.poll(sim, [gcs]) is None
+            assert time.perf_counter() - started < 1.0
+            assert (spin.interrupted and spin.misses == 0) or not spinning_pays()
+            assert gcs.pending()  # still there for its own task
+            assert await gcs.recv(1.0) == b"command"
+            assert not gcs.pending()
+
+    run(scenario)
+
+
+def test_spinning_needs_two_usable_cores_and_works_out_cores_without_affinity(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    assert not spinning_pays()
+    assert AdaptiveSpin(0.002).budget_s == 0.0
+    monkeypatch.delattr(os, "sched_getaffinity", raising=False)  # as on macOS
+    monkeypatch.setattr(os, "cpu_count", lambda: 4)
+    assert spinning_pays()
+    assert AdaptiveSpin(0.002).budget_s == 0.002

@@ -171,8 +171,9 @@ class Estimator:
             lag_s = (self._imu_usec - s.time_usec) * 1e-6 + self.config.gps_delay_s
             north += flt.x[VN] * lag_s
             east += flt.x[VE] * lag_s
-        # Both gates look at the innovations before either is fused; what they pass goes
-        # into one update, the same as fusing position then velocity.
+        # Both gates look at the innovations before either is fused, as for measurements
+        # taken together (the velocity gate no longer sees the position's update first);
+        # what they pass goes into one update, the same as fusing one after the other.
         position_ok, position_note = self._gate_gps_position(north, east, pos_var, s.time_usec)
         velocity = (s.vel_north_mps, s.vel_east_mps)
         velocity_ok, velocity_note = self._gate_gps_velocity(*velocity)
