@@ -62,7 +62,7 @@ class ParseStats:
         self.last_reason[kind] = reason
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # made for every packet: a value, not frozen (drivers/samples.py)
 class RawPacket:
     """A framed, CRC-checked packet of a known message, not yet turned into an object."""
 
