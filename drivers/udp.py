@@ -195,10 +195,13 @@ class UdpEndpoint(asyncio.DatagramProtocol):
         A lockstep peer answers in less time than the kernel takes to wake a process
         that went to sleep waiting for it (tens of microseconds, more on a virtual
         machine), so a short spin saves a wake-up on every frame. The event loop does
-        not run meanwhile: callers bound the budget and yield between polls. The spin
-        also ends, with None, as soon as an endpoint of `watch` has something to read,
-        so that its task is not kept waiting.
+        not run meanwhile: callers bound the budget and yield between polls. An endpoint
+        of `watch` with something to read comes first: the poll then ends with None at
+        once, even with a datagram of its own waiting, so that a stream of those never
+        keeps the watched endpoint's task waiting.
         """
+        if watch and any_pending(watch):
+            return None
         if self._queue:
             return self._queue.popleft()
         sock = self._sock

@@ -147,3 +147,20 @@ def test_spinning_needs_two_usable_cores_and_works_out_cores_without_affinity(
     monkeypatch.setattr(os, "cpu_count", lambda: 4)
     assert spinning_pays()
     assert AdaptiveSpin(0.002).budget_s == 0.002
+
+
+def test_a_watched_endpoint_comes_first_even_with_a_datagram_of_its_own_waiting():
+    async def scenario() -> None:
+        async with (
+            await UdpEndpoint.open("udpin:127.0.0.1:0") as sim,
+            await UdpEndpoint.open("udpin:127.0.0.1:0") as gcs,
+            await UdpEndpoint.open(f"udpout:127.0.0.1:{sim.local_address[1]}") as simulator,
+            await UdpEndpoint.open(f"udpout:127.0.0.1:{gcs.local_address[1]}") as station,
+        ):
+            station.send(b"command")
+            simulator.send(b"frame")
+            assert sim.poll(1.0, [gcs]) is None  # the command first
+            assert await gcs.recv(1.0) == b"command"
+            assert sim.poll(1.0, [gcs]) == b"frame"  # then the frame, not lost
+
+    run(scenario)
