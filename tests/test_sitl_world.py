@@ -246,3 +246,12 @@ def test_numba_disable_jit_runs_the_same_world() -> None:
     assert [r[0] for r in rows] == [r[0] for r in expected]
     assert_close([tuple(map(float, r[1:])) for r in rows],
                  [tuple(map(float, r[1:])) for r in expected])
+
+
+def test_warm_compiles_or_loads_the_simulators_numba_code_and_says_so() -> None:
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run(
+        [sys.executable, "-m", "sitl.warm"], cwd=root, capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.startswith("sitl.warm: compiled or loaded in ")
