@@ -134,6 +134,48 @@ StepsIntegrator = Callable[[FloatArray, FloatArray, FloatArray, int, FloatArray,
                             float, float, FloatArray], None]
 
 
+@numba.njit(cache=True, inline="always")
+def stage_derivative(
+    constants: FloatArray, psi: float, u: float, v: float, r: float, w: float, jx: float,
+    jv: float, jr: float, cn: float, ce: float, drive: float, fx_m: float, fy_m: float,
+    n_m: float,
+) -> tuple[float, float, float, float, float, float]:
+    """(north', east', u', v', r', omega') at one RK4 stage of `rk4_step`.
+
+    jx, jv and jr turn thrust into surge, sway and yaw acceleration at the stage's
+    nozzle and bucket; drive is the motor's duty term; fx_m, fy_m and n_m are the
+    external forces as accelerations. Inlined when compiled (a plain call made the
+    frame 30 % dearer); run as Python (NUMBA_DISABLE_JIT) the call is a third of the
+    step, which only debugging pays.
+    """
+    (_rho_n, _rev_eff, cq, inv_a, _jet_u, _jet_v, _jet_r, _batt_v, _ke, _inv_r, _m_drive,
+     m_lin, m_coul, m_load, inv_smooth, _inv_mu, _inv_mv, _inv_mr, mv_u, mu_v, du, duu, dv,
+     dvv, dr_l, drr, munk, lift_v, lift_x, lift_r, _max_angle, _nozzle_slew,
+     _bucket_slew) = constants
+    c = cos(psi)
+    sn = sin(psi)
+    uc = c * cn + sn * ce
+    vc = c * ce - sn * cn
+    ur = u - uc
+    vr = v - vc
+    q = cq * w
+    if ur > 0.0:
+        thrust = q * (q * inv_a - ur)
+        aur = ur
+    else:
+        thrust = q * q * inv_a
+        aur = -ur
+    lift = lift_v * aur * (vr + lift_x * r)
+    u_dot = thrust * jx + r * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
+    v_dot = (thrust * jv - r * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
+             + lift + fy_m)
+    r_dot = (thrust * jr - munk * ur * vr - (dr_l + drr * (r if r > 0.0 else -r)) * r
+             + lift_r * lift + n_m)
+    w_dot = (drive - m_lin * w - m_coul * tanh(w * inv_smooth)
+             - m_load * w * (w if w > 0.0 else -w))
+    return c * u - sn * v, sn * u + c * v, u_dot, v_dot, r_dot, w_dot
+
+
 @numba.njit(cache=True)
 def rk4_step(
     constants: FloatArray, psi: float, u: float, v: float, r: float, w: float, nozzle0: float,
@@ -148,9 +190,9 @@ def rk4_step(
     and bucket where they are at that stage's time (start, middle, end), so a larger step
     does not make the helm act early. Current and external forces are held over the step.
     """
-    (rho_n, rev_eff, cq, inv_a, jet_u, jet_v, jet_r, batt_v, ke, inv_r, m_drive, m_lin,
-     m_coul, m_load, inv_smooth, inv_mu, inv_mv, inv_mr, mv_u, mu_v, du, duu, dv, dvv,
-     dr_l, drr, munk, lift_v, lift_x, lift_r, max_angle, nozzle_slew,
+    (rho_n, rev_eff, cq, inv_a, jet_u, jet_v, jet_r, batt_v, ke, inv_r, m_drive, _m_lin,
+     _m_coul, _m_load, _inv_smooth, inv_mu, inv_mv, inv_mr, _mv_u, _mu_v, _du, _duu, _dv,
+     _dvv, _dr_l, _drr, _munk, _lift_v, _lift_x, _lift_r, max_angle, nozzle_slew,
      bucket_slew) = constants
     h = 0.5 * dt
     nozzle_to, bucket_to = nozzle_cmd * max_angle, bucket_cmd
@@ -178,123 +220,20 @@ def rk4_step(
     drive = m_drive * throttle
     fx_m, fy_m, n_m = fx_e * inv_mu, fy_e * inv_mv, n_e * inv_mr
 
-    # The derivative is written out once per RK4 stage: run as Python (NUMBA_DISABLE_JIT)
-    # a nested function costs a call, a tuple and its unpacking per stage, a third of
-    # the step; compiled, the two forms are the same.
-    # stage 1
-    c = cos(psi)
-    sn = sin(psi)
-    uc = c * cn + sn * ce
-    vc = c * ce - sn * cn
-    ur = u - uc
-    vr = v - vc
-    q = cq * w
-    if ur > 0.0:
-        thrust = q * (q * inv_a - ur)
-        aur = ur
-    else:
-        thrust = q * q * inv_a
-        aur = -ur
-    lift = lift_v * aur * (vr + lift_x * r)
-    n1 = c * u - sn * v
-    e1 = sn * u + c * v
-    u1 = thrust * jx1 + r * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
-    v1 = (thrust * jv1 - r * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
-          + lift + fy_m)
-    r1 = (thrust * jr1 - munk * ur * vr - (dr_l + drr * (r if r > 0.0 else -r)) * r
-          + lift_r * lift + n_m)
-    w1 = (drive - m_lin * w - m_coul * tanh(w * inv_smooth)
-          - m_load * w * (w if w > 0.0 else -w))
+    n1, e1, u1, v1, r1, w1 = stage_derivative(constants, psi, u, v, r, w, jx1, jv1, jr1,
+                                              cn, ce, drive, fx_m, fy_m, n_m)
     ra = r + h * r1  # yaw rate at stage 2
-    # stage 2
-    ps = psi + h * r
-    us = u + h * u1
-    vs = v + h * v1
-    rs = ra
-    ws = w + h * w1
-    c = cos(ps)
-    sn = sin(ps)
-    uc = c * cn + sn * ce
-    vc = c * ce - sn * cn
-    ur = us - uc
-    vr = vs - vc
-    q = cq * ws
-    if ur > 0.0:
-        thrust = q * (q * inv_a - ur)
-        aur = ur
-    else:
-        thrust = q * q * inv_a
-        aur = -ur
-    lift = lift_v * aur * (vr + lift_x * rs)
-    n2 = c * us - sn * vs
-    e2 = sn * us + c * vs
-    u2 = thrust * jx2 + rs * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
-    v2 = (thrust * jv2 - rs * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
-          + lift + fy_m)
-    r2 = (thrust * jr2 - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
-          + lift_r * lift + n_m)
-    w2 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
-          - m_load * ws * (ws if ws > 0.0 else -ws))
+    n2, e2, u2, v2, r2, w2 = stage_derivative(constants, psi + h * r, u + h * u1, v + h * v1,
+                                              ra, w + h * w1, jx2, jv2, jr2, cn, ce, drive,
+                                              fx_m, fy_m, n_m)
     rb = r + h * r2
-    # stage 3
-    ps = psi + h * ra
-    us = u + h * u2
-    vs = v + h * v2
-    rs = rb
-    ws = w + h * w2
-    c = cos(ps)
-    sn = sin(ps)
-    uc = c * cn + sn * ce
-    vc = c * ce - sn * cn
-    ur = us - uc
-    vr = vs - vc
-    q = cq * ws
-    if ur > 0.0:
-        thrust = q * (q * inv_a - ur)
-        aur = ur
-    else:
-        thrust = q * q * inv_a
-        aur = -ur
-    lift = lift_v * aur * (vr + lift_x * rs)
-    n3 = c * us - sn * vs
-    e3 = sn * us + c * vs
-    u3 = thrust * jx2 + rs * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
-    v3 = (thrust * jv2 - rs * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
-          + lift + fy_m)
-    r3 = (thrust * jr2 - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
-          + lift_r * lift + n_m)
-    w3 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
-          - m_load * ws * (ws if ws > 0.0 else -ws))
+    n3, e3, u3, v3, r3, w3 = stage_derivative(constants, psi + h * ra, u + h * u2, v + h * v2,
+                                              rb, w + h * w2, jx2, jv2, jr2, cn, ce, drive,
+                                              fx_m, fy_m, n_m)
     rc = r + dt * r3
-    # stage 4
-    ps = psi + dt * rb
-    us = u + dt * u3
-    vs = v + dt * v3
-    rs = rc
-    ws = w + dt * w3
-    c = cos(ps)
-    sn = sin(ps)
-    uc = c * cn + sn * ce
-    vc = c * ce - sn * cn
-    ur = us - uc
-    vr = vs - vc
-    q = cq * ws
-    if ur > 0.0:
-        thrust = q * (q * inv_a - ur)
-        aur = ur
-    else:
-        thrust = q * q * inv_a
-        aur = -ur
-    lift = lift_v * aur * (vr + lift_x * rs)
-    n4 = c * us - sn * vs
-    e4 = sn * us + c * vs
-    u4 = thrust * jx4 + rs * (mv_u * vr + vc) - (du + duu * aur) * ur + fx_m
-    v4 = (thrust * jv4 - rs * (mu_v * ur + uc) - (dv + dvv * (vr if vr > 0.0 else -vr)) * vr
-          + lift + fy_m)
-    r4 = (thrust * jr4 - munk * ur * vr - (dr_l + drr * (rs if rs > 0.0 else -rs)) * rs
-          + lift_r * lift + n_m)
-    w4 = (drive - m_lin * ws - m_coul * tanh(ws * inv_smooth)
-          - m_load * ws * (ws if ws > 0.0 else -ws))
+    n4, e4, u4, v4, r4, w4 = stage_derivative(constants, psi + dt * rb, u + dt * u3,
+                                              v + dt * v3, rc, w + dt * w3, jx4, jv4, jr4,
+                                              cn, ce, drive, fx_m, fy_m, n_m)
     sixth = dt / 6.0
     du_step = sixth * (u1 + 2.0 * (u2 + u3) + u4)
     dv_step = sixth * (v1 + 2.0 * (v2 + v3) + v4)

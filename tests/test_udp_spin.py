@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import time
+from collections.abc import AsyncIterator
 from typing import cast
 
 import pytest
@@ -16,16 +18,30 @@ def run(coro_fn):
     return asyncio.run(asyncio.wait_for(coro_fn(), 10.0))
 
 
+@contextlib.asynccontextmanager
+async def server_and_client() -> AsyncIterator[tuple[UdpEndpoint, UdpEndpoint]]:
+    """A listening endpoint and one sending to it."""
+    async with await UdpEndpoint.open("udpin:127.0.0.1:0") as server:
+        port = server.local_address[1]
+        async with await UdpEndpoint.open(f"udpout:127.0.0.1:{port}") as client:
+            yield server, client
+
+
+async def loop_reads(endpoint: UdpEndpoint, count: int) -> None:
+    """Let the event loop turn until its transport has read `count` datagrams in all
+    (run() bounds the wait)."""
+    while endpoint.received < count:
+        await asyncio.sleep(0)
+
+
 def test_poll_returns_a_datagram_already_sent_and_learns_the_udpin_peer():
     async def scenario() -> None:
-        async with await UdpEndpoint.open("udpin:127.0.0.1:0") as server:
-            port = server.local_address[1]
-            async with await UdpEndpoint.open(f"udpout:127.0.0.1:{port}") as client:
-                client.send(b"frame")
-                assert server.poll(1.0) == b"frame"
-                assert server.received == 1
-                assert server.send(b"answer")  # the peer was learnt from the polled datagram
-                assert client.poll(1.0) == b"answer"
+        async with server_and_client() as (server, client):
+            client.send(b"frame")
+            assert server.poll(1.0) == b"frame"
+            assert server.received == 1
+            assert server.send(b"answer")  # the peer was learnt from the polled datagram
+            assert client.poll(1.0) == b"answer"
 
     run(scenario)
 
@@ -46,15 +62,13 @@ def test_poll_gives_up_after_its_budget_and_the_loop_still_receives_later():
 
 def test_poll_hands_out_queued_datagrams_first_in_order():
     async def scenario() -> None:
-        async with await UdpEndpoint.open("udpin:127.0.0.1:0") as server:
-            port = server.local_address[1]
-            async with await UdpEndpoint.open(f"udpout:127.0.0.1:{port}") as client:
-                client.send(b"one")
-                await asyncio.sleep(0.05)  # the loop's reader queues it (nobody is waiting)
-                client.send(b"two")
-                first = server.poll(1.0)
-                second = server.poll(1.0)
-                assert (first, second) == (b"one", b"two")
+        async with server_and_client() as (server, client):
+            client.send(b"one")
+            await loop_reads(server, 1)  # the loop's reader queues it (nobody is waiting)
+            client.send(b"two")
+            first = server.poll(1.0)
+            second = server.poll(1.0)
+            assert (first, second) == (b"one", b"two")
 
     run(scenario)
 
