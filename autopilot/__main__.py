@@ -13,8 +13,8 @@ from autopilot.app import Autopilot
 from autopilot.config import ACTUATOR_BACKENDS, load_config
 from autopilot.params import Params
 from drivers.cli import ArgumentParser, fail
+from drivers.links import LinkError
 from drivers.tomlconfig import ConfigError
-from drivers.udp import LinkError
 
 PROG = "python -m autopilot"
 

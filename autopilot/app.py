@@ -38,9 +38,9 @@ from autopilot.params import Params
 from autopilot.tlog import TlogWriter
 from autopilot.vehicle import SEVERITY_WARNING, Vehicle
 from drivers.hil import HilFrame, decode_frame, encode_actuators
+from drivers.links import AdaptiveSpin, UdpLink, let_the_loop_run
 from drivers.mavlink import Encoder
 from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample, RpmSample
-from drivers.udp import AdaptiveSpin, UdpEndpoint, let_the_loop_run
 
 COMPID_AUTOPILOT = 1
 WATCHDOG_PERIOD_S = 0.1
@@ -96,12 +96,12 @@ class Autopilot:
     async def open(self, sim_url: str | None, gcs_urls: Sequence[str]) -> None:
         """Bind every socket first, so a port in use fails before anything runs."""
         for index, url in enumerate(gcs_urls):
-            endpoint = await UdpEndpoint.open(url)
+            endpoint = await UdpLink.open(url)
             link = MavLink(f"gcs{index}", endpoint, self.encoder, self.tlog.write)
             self.gcs_links.append(link)
             self.gcs.add_link(index, self._now_s())
         if sim_url is not None:
-            endpoint = await UdpEndpoint.open(sim_url)
+            endpoint = await UdpLink.open(sim_url)
             self.sim_link = MavLink(
                 "sim", endpoint, self.sim_encoder, self.tlog.write, self.tlog.write_all
             )

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
+from drivers.links import UdpLink
 from drivers.mavlink import Encoder, MAVLinkMessage, Parser, RawPacket
-from drivers.udp import UdpEndpoint
 
 LogSink = Callable[[bytes], None]
 # Under a 1500-byte Ethernet MTU with IP and UDP headers: batches never fragment.
@@ -23,7 +23,7 @@ class MavLink:
     def __init__(
         self,
         name: str,
-        endpoint: UdpEndpoint,
+        endpoint: UdpLink,
         encoder: Encoder,
         log: LogSink,
         log_all: Callable[[Sequence[bytes]], None] | None = None,

@@ -54,6 +54,42 @@ class RpmSample:
 
 
 @dataclass(slots=True)
+class HeadingSample:
+    """A heading measured directly: a GPS compass (NMEA HDT/THS) or a dual-antenna GPS."""
+
+    time_usec: int
+    heading_rad: float  # true heading of the bow, from north, clockwise
+    accuracy_rad: float  # 1 sigma; math.inf when the source does not say
+
+
+@dataclass(slots=True)
+class PressureSample:
+    time_usec: int
+    pressure_pa: float  # absolute
+    temperature_c: float
+
+
+@dataclass(slots=True)
+class BatterySample:
+    time_usec: int
+    voltage_v: float
+    current_a: float  # positive while discharging
+    consumed_mah: float  # since the battery was connected; math.nan when unknown
+
+
+@dataclass(slots=True)
+class EscTelemetry:
+    """One ESC's report (DroneCAN esc.Status, MAVLink ESC_TELEMETRY_*)."""
+
+    time_usec: int
+    index: int  # the ESC's slot in the command
+    rpm: float
+    voltage_v: float
+    current_a: float
+    temperature_c: float  # math.nan when the ESC does not say
+
+
+@dataclass(slots=True)
 class ActuatorCommand:
     """What the autopilot asks of the jets; one meaning for every backend.
 

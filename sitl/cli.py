@@ -18,8 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn, TextIO
 
+from drivers.links import LinkError, UdpLink, parse_url
 from drivers.tomlconfig import ConfigError, from_dict, read_toml
-from drivers.udp import LinkError, UdpEndpoint, parse_url
 from sitl.config import EnvironmentConfig, load_boat_config
 from sitl.link import LinkOptions, PeerSilent, SimLink
 from sitl.world import Fault, Home, World, truth_csv_header, truth_csv_row
@@ -248,7 +248,7 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
                 raise UsageError(f"--truth {args.truth}: {exc.strerror}") from None
             truth = files.enter_context(TruthCsv(truth_file))
 
-        async with await UdpEndpoint.open(url) as endpoint:
+        async with await UdpLink.open(url) as endpoint:
             link = SimLink(
                 world,
                 endpoint,

@@ -11,8 +11,8 @@ import math
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from drivers.links import UdpLink
 from drivers.mavlink import Encoder, MAVLinkMessage, Parser
-from drivers.udp import UdpEndpoint
 
 GCS_SYSID, GCS_COMPID = 255, 190
 VEHICLE_SYSID = 1
@@ -22,7 +22,7 @@ GCS_HEARTBEAT = mav.MAVLink_heartbeat_message(
 
 
 class GroundStation:
-    def __init__(self, endpoint: UdpEndpoint) -> None:
+    def __init__(self, endpoint: UdpLink) -> None:
         self.endpoint = endpoint
         self.encoder = Encoder(GCS_SYSID, GCS_COMPID)
         self.parser = Parser()

@@ -9,7 +9,7 @@ Two ways to pace it (CONTRACT.md, "Lockstep"):
   latest command heard.
 
 In lockstep the answer is first waited for by polling the socket for up to
-`spin_s` (`drivers.udp.AdaptiveSpin`): the peer answers sooner than the kernel
+`spin_s` (`drivers.links.AdaptiveSpin`): the peer answers sooner than the kernel
 wakes a sleeping process. Work the peer need not wait for (the truth CSV) runs
 after the frame has gone, while the peer computes its answer.
 
@@ -34,9 +34,9 @@ from drivers.hil import (
     encode_sensor,
     encode_truth,
 )
+from drivers.links import AdaptiveSpin, UdpLink, let_the_loop_run
 from drivers.mavlink import Encoder, Parser
 from drivers.samples import ActuatorCommand, MagSample
-from drivers.udp import AdaptiveSpin, UdpEndpoint, let_the_loop_run
 
 
 class SimulatedWorld(Protocol):
@@ -113,7 +113,7 @@ class SimLink:
     def __init__(
         self,
         world: SimulatedWorld,
-        endpoint: UdpEndpoint,
+        endpoint: UdpLink,
         options: LinkOptions,
         on_step: Callable[[Any], None] | None = None,
         log: TextIO | None = None,

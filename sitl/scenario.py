@@ -42,9 +42,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from drivers.cli import ArgumentParser, fail
 from drivers.geo import LocalFrame
+from drivers.links import LinkError, UdpLink
 from drivers.mavlink import MAVLinkMessage
 from drivers.tomlconfig import ConfigError
-from drivers.udp import LinkError, UdpEndpoint
 from sitl.cli import Scenario, load_scenario
 from sitl.ground_station import GCS_HEARTBEAT, GroundStation, command_long, heading_target
 from sitl.launch import Process, free_udp_port
@@ -127,7 +127,7 @@ class Runner:
         truth_path = self.work_dir / "truth.csv"
         log_dir = self.work_dir / "logs"
         duration = self.scenario.duration_s or 300.0
-        endpoint = await UdpEndpoint.open(f"udpin:127.0.0.1:{gcs_port}")
+        endpoint = await UdpLink.open(f"udpin:127.0.0.1:{gcs_port}")
         self._gs = GroundStation(endpoint)
         param_args = [arg for p in self.params for arg in ("--param", p)]
         self._autopilot = Process(

@@ -20,7 +20,7 @@ from autopilot_harness import (
 )
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from drivers.udp import spinning_pays
+from drivers.links import spinning_pays
 
 VEHICLE_SYSID, VEHICLE_COMPID = 1, 1
 HOLD, ARMED_FLAG, CUSTOM_MODE_FLAG = 4, mav.MAV_MODE_FLAG_SAFETY_ARMED, 1

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
-
-import pytest
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from drivers import hil
@@ -19,7 +16,6 @@ from drivers.mavlink import (
     Parser,
 )
 from drivers.samples import ActuatorCommand
-from drivers.udp import LinkError, UdpEndpoint, parse_url
 
 
 def _sample_message(spec):
@@ -113,47 +109,6 @@ def test_signed_links_sign_and_drop_unsigned_or_badly_signed_packets():
     ref = dialect.MAVLink(None)
     ref.signing.secret_key = key
     assert ref.decode(bytearray(signed)).get_type() == "HIL_ACTUATOR_CONTROLS"
-
-
-@pytest.mark.parametrize(
-    ("text", "fragment"),
-    [
-        ("tcp:127.0.0.1:5760", "not supported yet"),
-        ("/dev/ttyUSB0:57600", "not supported yet"),
-        ("udpout:127.0.0.1:0", "port must be 1..65535"),
-        ("udpin:127.0.0.1:70000", "port must be 0..65535"),
-        ("udp:127.0.0.1:14550", "expected udpin:HOST:PORT"),
-        ("udpout:127.0.0.1", "expected udpin:HOST:PORT"),
-    ],
-)
-def test_bad_or_unsupported_urls_give_one_line_reasons(text, fragment):
-    with pytest.raises(LinkError) as info:
-        parse_url(text)
-    assert fragment in str(info.value) and "\n" not in str(info.value)
-
-
-def test_tcp_urls_parse_when_asked_for():
-    url = parse_url("tcpin:0.0.0.0:5760", supported=("tcpin",))
-    assert (url.scheme, url.host, url.port) == ("tcpin", "0.0.0.0", 5760)
-
-
-def test_udp_endpoints_talk_and_udpin_replies_to_the_last_peer():
-    async def scenario() -> None:
-        async with await UdpEndpoint.open("udpin:127.0.0.1:0") as server:
-            port = server.local_address[1]
-            assert server.send(b"nobody yet") is False
-            async with await UdpEndpoint.open(f"udpout:127.0.0.1:{port}") as client:
-                client.send(b"ping")
-                assert await server.recv(2.0) == b"ping"
-                assert server.send(b"pong")
-                assert await client.recv(2.0) == b"pong"
-                assert await client.recv(0.01) is None  # a bounded wait that times out
-            with pytest.raises(LinkError, match="cannot bind"):
-                await UdpEndpoint.open(f"udpin:127.0.0.1:{port}")
-        server.close()  # idempotent
-        assert server.closed
-
-    asyncio.run(asyncio.wait_for(scenario(), 10.0))
 
 
 def test_encode_of_every_message_object_is_byte_identical_to_pymavlink():

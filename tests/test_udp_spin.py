@@ -1,4 +1,4 @@
-"""Waiting for a lockstep peer by polling: `UdpEndpoint.poll` and `AdaptiveSpin`."""
+"""Waiting for a lockstep peer by polling: `UdpLink.poll` and `AdaptiveSpin`."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import cast
 
 import pytest
 
-from drivers.udp import AdaptiveSpin, UdpEndpoint, spinning_pays
+from drivers.links import AdaptiveSpin, UdpLink, spinning_pays
 
 
 def run(coro_fn):
@@ -19,18 +19,18 @@ def run(coro_fn):
 
 
 @contextlib.asynccontextmanager
-async def server_and_client() -> AsyncIterator[tuple[UdpEndpoint, UdpEndpoint]]:
+async def server_and_client() -> AsyncIterator[tuple[UdpLink, UdpLink]]:
     """A listening endpoint and one sending to it."""
-    async with await UdpEndpoint.open("udpin:127.0.0.1:0") as server:
+    async with await UdpLink.open("udpin:127.0.0.1:0") as server:
         port = server.local_address[1]
-        async with await UdpEndpoint.open(f"udpout:127.0.0.1:{port}") as client:
+        async with await UdpLink.open(f"udpout:127.0.0.1:{port}") as client:
             yield server, client
 
 
-async def loop_reads(endpoint: UdpEndpoint, count: int) -> None:
+async def loop_reads(endpoint: UdpLink, count: int) -> None:
     """Let the event loop turn until its transport has read `count` datagrams in all
     (run() bounds the wait)."""
-    while endpoint.received < count:
+    while endpoint.stats.received < count:
         await asyncio.sleep(0)
 
 
@@ -39,7 +39,7 @@ def test_poll_returns_a_datagram_already_sent_and_learns_the_udpin_peer():
         async with server_and_client() as (server, client):
             client.send(b"frame")
             assert server.poll(1.0) == b"frame"
-            assert server.received == 1
+            assert server.stats.received == 1
             assert server.send(b"answer")  # the peer was learnt from the polled datagram
             assert client.poll(1.0) == b"answer"
 
@@ -48,12 +48,12 @@ def test_poll_returns_a_datagram_already_sent_and_learns_the_udpin_peer():
 
 def test_poll_gives_up_after_its_budget_and_the_loop_still_receives_later():
     async def scenario() -> None:
-        async with await UdpEndpoint.open("udpin:127.0.0.1:0") as server:
+        async with await UdpLink.open("udpin:127.0.0.1:0") as server:
             port = server.local_address[1]
             started = time.perf_counter()
             assert server.poll(0.002) is None
             assert time.perf_counter() - started < 1.0  # bounded, not a blocking read
-            async with await UdpEndpoint.open(f"udpout:127.0.0.1:{port}") as client:
+            async with await UdpLink.open(f"udpout:127.0.0.1:{port}") as client:
                 client.send(b"late")
                 assert await server.recv(2.0) == b"late"  # the transport reads as before
 
@@ -75,7 +75,7 @@ def test_poll_hands_out_queued_datagrams_first_in_order():
 
 def test_poll_on_a_closed_endpoint_returns_none():
     async def scenario() -> None:
-        endpoint = await UdpEndpoint.open("udpin:127.0.0.1:0")
+        endpoint = await UdpLink.open("udpin:127.0.0.1:0")
         endpoint.close()
         assert endpoint.poll(0.01) is None
 
@@ -98,7 +98,7 @@ class _Scripted:
 def test_adaptive_spin_stops_after_a_miss_and_resumes_after_a_quick_answer():
     spin = AdaptiveSpin(0.002)
     script = _Scripted([b"a", None, b"b"])
-    endpoint = cast(UdpEndpoint, script)
+    endpoint = cast(UdpLink, script)
     assert spin.poll(endpoint) == b"a"
     assert spin.poll(endpoint) is None  # a miss: the budget was burnt once
     assert spin.poll(endpoint) is None and script.polls == 2  # off: no poll at all
@@ -113,7 +113,7 @@ def test_adaptive_spin_with_no_budget_never_polls():
     spin = AdaptiveSpin(0.0)
     script = _Scripted([b"a"])
     spin.answered_after(0.0)
-    assert spin.poll(cast(UdpEndpoint, script)) is None and script.polls == 0
+    assert spin.poll(cast(UdpLink, script)) is None and script.polls == 0
 
 
 def test_the_event_loop_gets_a_turn_once_a_millisecond_while_answers_come_by_polling(
@@ -133,9 +133,9 @@ def test_the_event_loop_gets_a_turn_once_a_millisecond_while_answers_come_by_pol
 def test_a_poll_ends_as_soon_as_a_watched_endpoint_has_something_to_read():
     async def scenario() -> None:
         async with (
-            await UdpEndpoint.open("udpin:127.0.0.1:0") as sim,
-            await UdpEndpoint.open("udpin:127.0.0.1:0") as gcs,
-            await UdpEndpoint.open(f"udpout:127.0.0.1:{gcs.local_address[1]}") as station,
+            await UdpLink.open("udpin:127.0.0.1:0") as sim,
+            await UdpLink.open("udpin:127.0.0.1:0") as gcs,
+            await UdpLink.open(f"udpout:127.0.0.1:{gcs.local_address[1]}") as station,
         ):
             assert not gcs.pending()
             station.send(b"command")
@@ -166,10 +166,10 @@ def test_spinning_needs_two_usable_cores_and_works_out_cores_without_affinity(
 def test_a_watched_endpoint_comes_first_even_with_a_datagram_of_its_own_waiting():
     async def scenario() -> None:
         async with (
-            await UdpEndpoint.open("udpin:127.0.0.1:0") as sim,
-            await UdpEndpoint.open("udpin:127.0.0.1:0") as gcs,
-            await UdpEndpoint.open(f"udpout:127.0.0.1:{sim.local_address[1]}") as simulator,
-            await UdpEndpoint.open(f"udpout:127.0.0.1:{gcs.local_address[1]}") as station,
+            await UdpLink.open("udpin:127.0.0.1:0") as sim,
+            await UdpLink.open("udpin:127.0.0.1:0") as gcs,
+            await UdpLink.open(f"udpout:127.0.0.1:{sim.local_address[1]}") as simulator,
+            await UdpLink.open(f"udpout:127.0.0.1:{gcs.local_address[1]}") as station,
         ):
             station.send(b"command")
             simulator.send(b"frame")
