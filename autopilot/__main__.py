@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import signal
 import sys
 from collections.abc import Sequence
@@ -13,8 +12,8 @@ from autopilot.app import Autopilot
 from autopilot.config import ACTUATOR_BACKENDS, load_config
 from autopilot.params import Params
 from drivers.cli import ArgumentParser, fail
+from drivers.errors import JetpilotError
 from drivers.links import LinkError
-from drivers.tomlconfig import ConfigError
 
 PROG = "python -m autopilot"
 
@@ -39,11 +38,31 @@ def build_parser() -> ArgumentParser:
         action="append",
         help="ground-station link; repeat for several (default udpout:127.0.0.1:14550)",
     )
-    parser.add_argument("--log-dir", metavar="DIR", help="where the .tlog goes (default logs/)")
+    parser.add_argument(
+        "--log-dir", metavar="DIR", help="where the .tlog and its summary go (default logs/)"
+    )
+    parser.add_argument(
+        "--sensors",
+        metavar="SPEC",
+        help="sensor sources, comma-separated: hil (the simulator's HIL frames, the default), "
+        "fc (a flight controller at --fc), nmea:DEVICE:BAUD or nmea:URL (an NMEA GPS)",
+    )
+    parser.add_argument(
+        "--fc", metavar="URL", help="the flight controller's link, e.g. /dev/ttyACM0:115200"
+    )
     parser.add_argument(
         "--actuators",
-        choices=ACTUATOR_BACKENDS[:1],
-        help="actuator backend: hil, HIL_ACTUATOR_CONTROLS to the simulator (the only one so far)",
+        metavar="|".join(ACTUATOR_BACKENDS),
+        help="where the commands go: hil (HIL_ACTUATOR_CONTROLS to the simulator, the "
+        "default), servo (a flight controller's PWM outputs), dronecan (ESCs and servos on CAN)",
+    )
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        default=None,
+        help="the simulator steps only when answered (the scenario runner's mode): it may hold "
+        "still on purpose, so the vehicle waits sim_timeout_s before running on without it, "
+        "and control overruns are counted but do not trip the failsafe",
     )
     parser.add_argument("--sysid", type=int, metavar="N", help="MAVLink system id (1..255)")
     parser.add_argument(
@@ -66,9 +85,9 @@ def _parse_param(text: str) -> tuple[str, float]:
         raise ValueError(f"--param {text!r}: {value!r} is not a number") from None
 
 
-async def _serve(autopilot: Autopilot, sim: str | None, gcs: Sequence[str]) -> None:
+async def _serve(autopilot: Autopilot) -> None:
     try:
-        await autopilot.open(sim, gcs)
+        await autopilot.open()
     except LinkError:
         autopilot.close()  # inside the loop: the transports opened so far close cleanly
         raise
@@ -89,8 +108,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "sim": args.sim,
                 "gcs": args.gcs,
                 "log_dir": args.log_dir,
+                "sensors": args.sensors,
+                "fc": args.fc,
                 "actuators": args.actuators,
                 "sysid": args.sysid,
+                "lockstep": args.lockstep,
             },
         )
         overrides = dict(config.params)
@@ -99,7 +121,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             name, value = _parse_param(text)
             overrides[name] = value
         params = Params(overrides=overrides)
-    except (ConfigError, ValueError) as exc:
+    except (JetpilotError, ValueError) as exc:
         fail(PROG, str(exc))
     log_dir = Path(config.links.log_dir)
     try:
@@ -108,19 +130,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:
         fail(PROG, f"cannot write logs to {log_dir}: {exc.strerror}")
     try:
-        asyncio.run(_serve(autopilot, config.links.sim, config.links.gcs))
+        asyncio.run(_serve(autopilot))
+        autopilot.status.exit_reason = "stopped by a signal"
     except LinkError as exc:
         fail(PROG, str(exc))
     except KeyboardInterrupt:
+        autopilot.status.exit_reason = "stopped by Ctrl-C"
         autopilot.close()
-    with contextlib.suppress(OSError):
-        summary = autopilot.write_summary()
-        print(
-            f"{PROG}: stopped; {autopilot.stats.ticks} control ticks, "
-            f"{autopilot.stats.overruns} overruns; summary {summary}",
-            file=sys.stderr,
-        )
+    except BaseException as exc:
+        # A bug: the outputs are already safe (close ran on the way out); keep what the run
+        # did and why it ended, then let the traceback through.
+        autopilot.status.exit_reason = f"crashed: {type(exc).__name__}: {exc}"
+        autopilot.close()
+        _write_summary(autopilot)
+        raise
+    _write_summary(autopilot)
     return 0
+
+
+def _write_summary(autopilot: Autopilot) -> None:
+    try:
+        summary = autopilot.write_summary()
+    except OSError as exc:
+        print(f"{PROG}: cannot write the summary: {exc.strerror}", file=sys.stderr)
+        return
+    stats = autopilot.runner.stats
+    print(
+        f"{PROG}: {autopilot.status.exit_reason}; {stats.ticks} control ticks, "
+        f"{stats.overruns} overruns; summary {summary}",
+        file=sys.stderr,
+    )
 
 
 if __name__ == "__main__":

@@ -9,7 +9,6 @@ value is a one-line `ConfigError` naming the key.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -21,7 +20,47 @@ from autopilot.params import PARAMETERS, ParamSpec
 from drivers.tomlconfig import ConfigError, bounded, from_dict, read_toml
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "autopilot.toml"
+# Every backend the command line and the config know, and those this build can fly.
+SENSOR_BACKENDS = ("hil", "fc", "nmea")
 ACTUATOR_BACKENDS = ("hil", "servo", "dronecan")
+AVAILABLE_SENSORS: tuple[str, ...] = ("hil",)
+AVAILABLE_ACTUATORS: tuple[str, ...] = ("hil",)
+MEASUREMENT_NAMES = ("imu", "mag", "gps", "rpm", "heading", "pressure", "battery", "esc")
+
+
+@dataclass(frozen=True, slots=True)
+class SensorSpec:
+    """One sensor source: `hil` (the simulator), `fc` (a flight controller at --fc URL),
+    `nmea:URL` (an NMEA GPS: DEVICE:BAUD, tcp:HOST:PORT or a file)."""
+
+    kind: str
+    url: str = ""
+
+    def __str__(self) -> str:
+        return f"{self.kind}:{self.url}" if self.url else self.kind
+
+
+def parse_sensors(text: str, where: str = "--sensors") -> tuple[SensorSpec, ...]:
+    """`hil`, `fc`, `nmea:/dev/ttyUSB1:4800`, `fc,nmea:tcp:10.0.0.5:10110`; one line if bad."""
+    specs: list[SensorSpec] = []
+    for item in (part.strip() for part in text.split(",")):
+        kind, _, url = item.partition(":")
+        if kind not in SENSOR_BACKENDS:
+            raise ConfigError(
+                f"{where}: {item!r}: a sensor source is one of {', '.join(SENSOR_BACKENDS)}"
+            )
+        if kind == "nmea" and not url:
+            raise ConfigError(f"{where}: {item!r}: an NMEA source is nmea:DEVICE:BAUD or nmea:URL")
+        if kind != "nmea" and url:
+            raise ConfigError(f"{where}: {item!r}: {kind} takes no address here")
+        if kind not in AVAILABLE_SENSORS:
+            raise ConfigError(f"{where}: {kind!r} is not available in this build yet")
+        if any(spec.kind == kind for spec in specs) and kind != "nmea":
+            raise ConfigError(f"{where}: {kind!r} named twice")
+        specs.append(SensorSpec(kind, url))
+    if not specs:
+        raise ConfigError(f"{where}: at least one sensor source is needed")
+    return tuple(specs)
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,10 +68,25 @@ class LinkConfig:
     sim: str = "udpin:127.0.0.1:14560"
     gcs: tuple[str, ...] = ("udpout:127.0.0.1:14550",)
     log_dir: str = "logs"
+    sensors: str = "hil"
     actuators: str = "hil"
+    fc: str = ""
     sysid: int = bounded(1, lo=1, hi=255)
+    lockstep: bool = False
     sim_timeout_s: float = bounded(
-        5.0, lo=0.1, unit="s", doc="how long the simulator may be silent before it is reported"
+        5.0,
+        lo=0.1,
+        hi=60.0,
+        unit="s",
+        doc="lockstep only: how long the simulator may hold still before the vehicle runs on",
+    )
+    gcs_bytes_per_s: float = bounded(
+        0.0,
+        lo=0.0,
+        hi=1e9,
+        unit="B/s",
+        doc="telemetry budget of every ground-station link (0: a serial link's from its baud, "
+        "others unlimited)",
     )
     sim_spin_us: float = bounded(
         1000.0,
@@ -48,18 +102,22 @@ class AutopilotConfig:
     links: LinkConfig = field(default_factory=LinkConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     params: Mapping[str, float] = field(default_factory=dict)
+    # measurement -> the one source kind that feeds it (e.g. gps = "nmea"); others: any.
+    routes: Mapping[str, str] = field(default_factory=dict)
     source: str = "defaults"
 
-
-class _FlagError(ConfigError):
-    """A bad command-line value: reported under the flag's name, not the file's."""
+    @property
+    def sensors(self) -> tuple[SensorSpec, ...]:
+        return parse_sensors(self.links.sensors)
 
 
 _ENVIRONMENT = {
     "JETPILOT_SIM": "sim",
     "JETPILOT_GCS": "gcs",
     "JETPILOT_LOG_DIR": "log_dir",
+    "JETPILOT_SENSORS": "sensors",
     "JETPILOT_ACTUATORS": "actuators",
+    "JETPILOT_FC": "fc",
     "JETPILOT_SYSID": "sysid",
 }
 
@@ -89,58 +147,95 @@ def load_config(
     environ: Mapping[str, str] | None = None,
     overrides: Mapping[str, Any] | None = None,
 ) -> AutopilotConfig:
-    """The file (or the packaged default), then the environment, then `overrides` (flags)."""
+    """The file (or the packaged default), then the environment, then `overrides` (flags).
+
+    A bad value is reported against where it came from: the file's path and key, the
+    environment variable, or the flag.
+    """
     file_path = Path(path) if path is not None else DEFAULT_CONFIG
     data: dict[str, Any] = {}
     if path is not None or file_path.exists():
         data = read_toml(file_path)
     where = str(file_path)
-    unknown = sorted(set(data) - {"links", "estimator", "params"})
+    unknown = sorted(set(data) - set(_SECTIONS))
     if unknown:
         raise ConfigError(f"{where}: {unknown[0]}: unknown section")
-    for section in ("links", "estimator", "params"):
+    for section in _SECTIONS:
         if not isinstance(data.get(section, {}), dict):
             raise ConfigError(f"{where}: {section}: must be a table")
     try:
         links_table = dict(data.get("links", {}))
-        for variable, key in _ENVIRONMENT.items():
-            value = (environ if environ is not None else os.environ).get(variable)
-            if value is None:
-                continue
-            if key == "gcs":
-                links_table[key] = [v for v in value.split(",") if v]
-            elif key == "sysid":
-                try:
-                    links_table[key] = int(value)
-                except ValueError:
-                    raise ConfigError(f"{variable}: must be an integer, got {value!r}") from None
-            else:
-                links_table[key] = value
-        from_dict(LinkConfig, links_table, "links")  # the file and environment alone
-        flags = {k: v for k, v in (overrides or {}).items() if v is not None}
-        for key, value in flags.items():
-            links_table[key] = list(value) if isinstance(value, tuple | list) else value
-        try:
-            links = from_dict(LinkConfig, links_table, "links")
-        except ConfigError as exc:
-            key = str(exc).split(":", 1)[0].removeprefix("links.").split("[")[0]
-            if key in flags:  # a flag's fault, not the file's: name the flag
-                flag = "--" + key.replace("_", "-")
-                raise _FlagError(f"{flag}:{str(exc).split(':', 1)[1]}") from None
-            raise
+        from_dict(LinkConfig, links_table, "links")  # the file's own values first
         estimator = from_dict(EstimatorConfig, data.get("estimator", {}), "estimator")
         params = _check_params(data.get("params", {}), "params", PARAMETERS)
-    except _FlagError:
-        raise
+        routes = _check_routes(data.get("routes", {}), "routes")
+        _check_backends(from_dict(LinkConfig, links_table, "links"), "links.")
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
-    if links.actuators not in ACTUATOR_BACKENDS:
-        raise ConfigError(
-            f"{where}: links.actuators: must be one of {', '.join(ACTUATOR_BACKENDS)}, "
-            f"got {links.actuators!r}"
-        )
+    env = environ if environ is not None else os.environ
+    for variable, key in _ENVIRONMENT.items():
+        value = env.get(variable)
+        if value is None:
+            continue
+        links_table[key] = _environment_value(variable, key, value)
+        _revalidate(links_table, variable)
+    for key, value in (overrides or {}).items():
+        if value is None:
+            continue
+        links_table[key] = list(value) if isinstance(value, tuple | list) else value
+        _revalidate(links_table, "--" + key.replace("_", "-"))
+    links = from_dict(LinkConfig, links_table, "links")
     if not links.gcs:
         raise ConfigError(f"{where}: links.gcs: at least one ground-station link is needed")
-    return dataclasses.replace(
-        AutopilotConfig(links=links, estimator=estimator, params=params), source=where
+    return AutopilotConfig(
+        links=links, estimator=estimator, params=params, routes=routes, source=where
     )
+
+
+_SECTIONS = ("links", "estimator", "params", "routes")
+
+
+def _environment_value(variable: str, key: str, value: str) -> Any:
+    if key == "gcs":
+        return [v for v in value.split(",") if v]
+    if key == "sysid":
+        try:
+            return int(value)
+        except ValueError:
+            raise ConfigError(f"{variable}: must be an integer, got {value!r}") from None
+    return value
+
+
+def _revalidate(links_table: dict[str, Any], origin: str) -> None:
+    """Check the links after one more value from `origin` (a variable or a flag), naming it."""
+    try:
+        _check_backends(from_dict(LinkConfig, links_table, "links"), "")
+    except ConfigError as exc:
+        reason = str(exc).split(": ", 1)[-1]
+        raise ConfigError(f"{origin}: {reason}") from None
+
+
+def _check_backends(links: LinkConfig, prefix: str) -> None:
+    if links.actuators not in ACTUATOR_BACKENDS:
+        raise ConfigError(
+            f"{prefix}actuators: must be one of {', '.join(ACTUATOR_BACKENDS)}, "
+            f"got {links.actuators!r}"
+        )
+    if links.actuators not in AVAILABLE_ACTUATORS:
+        raise ConfigError(
+            f"{prefix}actuators: {links.actuators!r} is not available in this build yet"
+        )
+    parse_sensors(links.sensors, f"{prefix}sensors")
+
+
+def _check_routes(table: Any, where: str) -> dict[str, str]:
+    if not isinstance(table, dict):
+        raise ConfigError(f'{where}: must be a table of MEASUREMENT = "source"')
+    routes: dict[str, str] = {}
+    for name, value in table.items():
+        if name not in MEASUREMENT_NAMES:
+            raise ConfigError(f"{where}.{name}: not a measurement ({', '.join(MEASUREMENT_NAMES)})")
+        if value not in SENSOR_BACKENDS:
+            raise ConfigError(f"{where}.{name}: {value!r} is not a sensor source")
+        routes[name] = value
+    return routes

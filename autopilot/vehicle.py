@@ -391,4 +391,3 @@ class Vehicle:
         nozzle = SERVO_NEUTRAL_US + round(SERVO_SPAN_US * cmd.nozzle)
         bucket = 1000 + round(1000 * cmd.bucket)
         return (motor, nozzle, bucket)
-

@@ -131,8 +131,13 @@ class GuardedSink(abc.ABC):
 
     `resend_hz` is how often `run` sends the current value again when no tick did
     (a flight controller's RC override and a DroneCAN ESC both want a steady stream;
-    0 sends only on ticks and on the stale fallback).
+    0 sends only on ticks and on the stale fallback). A sink whose wire has a schedule
+    of its own (`send_on_tick` False: the simulator's lockstep answers) only shapes the
+    command on a tick and leaves the sending to that schedule; the fallback and the last
+    safe value still go out from here.
     """
+
+    send_on_tick = True
 
     def __init__(self, name: str, limits: OutputLimits | None = None, resend_hz: float = 0.0):
         self.name = name
@@ -160,7 +165,8 @@ class GuardedSink(abc.ABC):
             self._stale_said = False
             self.events.append(f"{self.name}: control ticks back; outputs follow them again")
         self.current = self.guard.shape(command, armed)
-        self._deliver(self.current)
+        if self.send_on_tick:
+            self._deliver(self.current)
 
     def stale(self, now: float | None = None) -> bool:
         """Whether the tick has been silent past `stale_s`."""

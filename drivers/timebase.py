@@ -44,6 +44,7 @@ class SourceClock:
     events: list[str] = field(default_factory=list)
     _last_usec: int | None = None
     _candidate: tuple[int, int] | None = None  # (last source time of the new run, its length)
+    _resuming: bool = False
 
     def map(self, source_usec: int, now_usec: int) -> int | None:
         """The vehicle time of `source_usec`, or None when the time is refused."""
@@ -57,6 +58,11 @@ class SourceClock:
         self._candidate = None
         self._last_usec = max(last, source_usec)
         mapped = source_usec + self.offset_usec
+        if self._resuming:
+            self._resuming = False
+            if mapped < now_usec:
+                self._rebase(source_usec, now_usec, f"{(now_usec - mapped) / 1e6:.2f} s behind")
+                return now_usec
         if mapped < now_usec - self.behind_usec:
             self._rebase(source_usec, now_usec, f"{(now_usec - mapped) / 1e6:.1f} s behind")
             return now_usec
@@ -64,6 +70,11 @@ class SourceClock:
             self.refused += 1
             return None
         return mapped
+
+    def expect_resume(self) -> None:
+        """The vehicle runs on without the source from now: its next sample, however little
+        behind the vehicle's present, re-bases at once (its time was continuous)."""
+        self._resuming = True
 
     def _jumped(self, source_usec: int, last: int, now_usec: int) -> int | None:
         candidate = self._candidate

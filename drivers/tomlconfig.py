@@ -18,10 +18,12 @@ import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
+from drivers.errors import JetpilotError
+
 T = TypeVar("T")
 
 
-class ConfigError(ValueError):
+class ConfigError(JetpilotError, ValueError):
     """A config file or value that cannot be used; the message is one line."""
 
 

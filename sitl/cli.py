@@ -214,7 +214,7 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
         raise UsageError(f"--seed: must be >= 0, got {args.seed}")
     if not 0 < args.sysid < 256:
         raise UsageError(f"--sysid: must be 1..255, got {args.sysid}")
-    url = parse_url(args.connect)
+    url = parse_url(args.connect, supported=("udpin", "udpout"))  # HIL frames are datagrams
     config = load_boat_config(args.config)
     scenario = load_scenario(args.scenario) if args.scenario else None
     seed = args.seed if args.seed is not None else (scenario.seed if scenario and scenario.seed

@@ -141,6 +141,7 @@ class Runner:
                 f"udpout:127.0.0.1:{gcs_port}",
                 "--log-dir",
                 str(log_dir),
+                "--lockstep",
                 *param_args,
             ],
             self.work_dir / "autopilot.out",
@@ -391,10 +392,11 @@ class Runner:
         self, truth_path: Path, log_dir: Path, wall_time: float, startup: float | None
     ) -> dict[str, Any]:
         obs = self.observed
-        summary_path = log_dir / "summary.json"
+        # The autopilot names its summary like its tlog; this run's folder holds one.
+        summaries = sorted(log_dir.glob("*.summary.json"))
         summary: dict[str, Any] = {}
-        if summary_path.exists():
-            summary = json.loads(summary_path.read_text(encoding="utf-8"))
+        if summaries:
+            summary = json.loads(summaries[-1].read_text(encoding="utf-8"))
         reached = [seq for seq in self.nav_seqs if seq in obs.reached]
         result: dict[str, Any] = {
             "waypoints_total": len(self.nav_seqs),

@@ -144,6 +144,7 @@ class Autopilot:
             "--sim", f"udpin:{HOST}:{self.sim_port}",
             "--gcs", f"udpout:{HOST}:{self.gcs_port}",
             "--log-dir", str(log_dir),
+            "--lockstep",  # the test steps the frames, as a lockstep simulator does
         ]  # fmt: skip
         if config_text is not None:
             config = log_dir / "autopilot-test.toml"
@@ -327,7 +328,8 @@ class Autopilot:
         return self.process.returncode
 
     def summary(self) -> dict[str, Any]:
-        data: dict[str, Any] = json.loads((self.log_dir / "summary.json").read_text())
+        (path,) = self.log_dir.glob("*.summary.json")
+        data: dict[str, Any] = json.loads(path.read_text())
         return data
 
 

@@ -309,7 +309,7 @@ def test_sigterm_stops_cleanly_with_a_summary():
         (["--spin-us", "-5"], "--spin-us"),
         (["--spin-us", "1e7"], "--spin-us: must be 0..100000"),
         (["--speedup", "2", "--lockstep"], "not allowed with"),
-        (["--connect", "tcp:127.0.0.1:5760"], "not supported yet"),
+        (["--connect", "tcp:127.0.0.1:5760"], "not usable here"),
         (["--connect", "udpout:nowhere"], "expected udpin"),
         (["--config", "/nonexistent/boat.toml"], "no such file"),
         (["--seed", "x"], "invalid int"),

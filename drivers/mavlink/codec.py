@@ -92,6 +92,12 @@ class Encoder:
     def compid(self) -> int:
         return int(self.mav.srcComponent)
 
+    def set_sysid(self, sysid: int) -> None:
+        """Sign every packet from now on as `sysid` (SYSID_THISMAV changed live)."""
+        if not 0 < sysid < 256:
+            raise ValueError(f"sysid {sysid} out of range")
+        self.mav.srcSystem = sysid
+
     @property
     def seq(self) -> int:
         return int(self.mav.seq)
