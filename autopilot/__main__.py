@@ -140,12 +140,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BaseException as exc:
         # A bug: the outputs are already safe (close ran on the way out); keep what the run
         # did and why it ended, then let the traceback through.
-        autopilot.status.exit_reason = f"crashed: {type(exc).__name__}: {exc}"
+        cause = _root_cause(exc)
+        autopilot.status.exit_reason = f"crashed: {type(cause).__name__}: {cause}"
         autopilot.close()
         _write_summary(autopilot)
         raise
     _write_summary(autopilot)
     return 0
+
+
+def _root_cause(exc: BaseException) -> BaseException:
+    """The exception itself, out of the TaskGroup's group around it."""
+    while isinstance(exc, BaseExceptionGroup) and len(exc.exceptions) == 1:
+        exc = exc.exceptions[0]
+    return exc
 
 
 def _write_summary(autopilot: Autopilot) -> None:

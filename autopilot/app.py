@@ -142,7 +142,9 @@ class Autopilot:
             watch=[gcs.link for gcs in self.gcs_links],
             tap=self.tlog.write_all,
         )
-        self.sources.append(self.hil)
+        hil = self.hil
+        sink.watch_source(lambda: time.monotonic() - hil.last_frame_wall)
+        self.sources.append(hil)
         self.sinks.append(sink)
         self.runner.sinks.append(sink)
 

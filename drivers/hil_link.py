@@ -35,6 +35,7 @@ from drivers.timebase import SourceClock
 
 Tap = Callable[[Sequence[bytes]], None]
 _S = TypeVar("_S", ImuSample, MagSample, GpsFix, RpmSample)
+JUMP_USEC = 250_000
 
 
 class HilSink(GuardedSink):
@@ -73,8 +74,8 @@ class HilSink(GuardedSink):
         if self.tap is not None:
             self.tap([reply])
 
-    def stale(self, now: float | None = None) -> bool:
-        return not self.lockstep and super().stale(now)
+    def _why_stale(self, now: float | None = None) -> str | None:
+        return None if self.lockstep else super()._why_stale(now)
 
 
 class HilSource:
@@ -94,7 +95,9 @@ class HilSource:
         self.link = link
         self.sink = sink
         self.parser = Parser()
-        self.clock = SourceClock("Simulator", as_is=True)
+        # Frames are 30 ms apart and the simulator's time never skips: a step of a quarter
+        # second is a hostile or broken stamp, refused until the stream confirms it.
+        self.clock = SourceClock("Simulator", as_is=True, jump_usec=JUMP_USEC)
         self.report = SourceReport()
         self.frames = 0
         self.spin_hits = 0

@@ -11,8 +11,12 @@ sink and checked on each by `tests/test_sink_contract.py`:
 - Slew limits per output (`OutputLimits`), in the command's own time (its
   `time_usec`), so lockstep runs stay deterministic; a move to the safe value is
   never slowed down.
-- If `command` is not called for `stale_s` (the control tick stopped) the sink
-  sends the safe value by itself, from its own task (`run`), and says so once.
+- If `command` is not called for `stale_s` (the control tick stopped), or the
+  sensor source it watches has been silent that long, the sink sends the safe
+  value by itself, from its own task (`run`, which looks every `stale_s / 8`),
+  and every value after it is the safe one until both are back; it says so once
+  each time. So the jets are safe within `stale_s` plus one look of either
+  failure, whatever the vehicle's own failsafes do.
 - `close()` sends the safe value last, on every way out (Ctrl-C, SIGTERM, an
   exception in the process).
 
@@ -25,12 +29,15 @@ import abc
 import asyncio
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
 from drivers.samples import ActuatorCommand
 
-STALE_S = 0.5
+# The jets must be safe within 0.5 s of the tick or the sensors stopping: this, plus one
+# look of `run` (an eighth of it), stays inside that.
+STALE_S = 0.4
 
 
 class ActuatorSink(Protocol):
@@ -149,6 +156,12 @@ class GuardedSink(abc.ABC):
         self._last_tick = time.monotonic()
         self._stale_said = False
         self._closed = False
+        self._source_silence: Callable[[], float] | None = None
+
+    def watch_source(self, seconds_since_sample: Callable[[], float]) -> None:
+        """Also fall back to safe values while the sensor source has been silent past
+        `stale_s` (`seconds_since_sample` on the monotonic clock)."""
+        self._source_silence = seconds_since_sample
 
     @abc.abstractmethod
     def _send(self, command: ActuatorCommand) -> None:
@@ -161,34 +174,50 @@ class GuardedSink(abc.ABC):
         if self._closed:
             return
         self._last_tick = time.monotonic()
+        why = self._why_stale()
+        if why is not None:
+            self._fall_back(why)  # the sensors are silent: ticks do not count
+            return
         if self._stale_said:
             self._stale_said = False
-            self.events.append(f"{self.name}: control ticks back; outputs follow them again")
+            self.events.append(f"{self.name}: outputs follow the control ticks again")
         self.current = self.guard.shape(command, armed)
         if self.send_on_tick:
             self._deliver(self.current)
 
     def stale(self, now: float | None = None) -> bool:
-        """Whether the tick has been silent past `stale_s`."""
+        """Whether the outputs are held safe now (no tick, or no sensor data, past stale_s)."""
+        return self._why_stale(now) is not None
+
+    def _why_stale(self, now: float | None = None) -> str | None:
+        limit = self.guard.limits.stale_s
         now = time.monotonic() if now is None else now
-        return now - self._last_tick > self.guard.limits.stale_s
+        if now - self._last_tick > limit:
+            return f"no control tick for {now - self._last_tick:.1f} s"
+        watch = self._source_silence
+        if watch is not None and (silent := watch()) > limit:
+            return f"no sensor data for {silent:.1f} s"
+        return None
 
     def check(self, now: float | None = None) -> None:
         """The periodic duty of `run`, callable on its own (tests step it)."""
         if self._closed:
             return
-        if self.stale(now):
-            if not self._stale_said:
-                self._stale_said = True
-                silent = (time.monotonic() if now is None else now) - self._last_tick
-                self.events.append(f"{self.name}: no control tick for {silent:.1f} s; safe outputs")
-            self.current = self.guard.safe()
-            self._deliver(self.current)
+        why = self._why_stale(now)
+        if why is not None:
+            self._fall_back(why)
         elif self.resend_hz > 0.0:
             self._deliver(self.current)
 
+    def _fall_back(self, why: str) -> None:
+        if not self._stale_said:
+            self._stale_said = True
+            self.events.append(f"{self.name}: {why}; safe outputs")
+        self.current = self.guard.safe()
+        self._deliver(self.current)
+
     async def run(self) -> None:
-        period = 1.0 / self.resend_hz if self.resend_hz > 0.0 else self.guard.limits.stale_s / 5.0
+        period = 1.0 / self.resend_hz if self.resend_hz > 0.0 else self.guard.limits.stale_s / 8.0
         deadline = time.monotonic()
         while not self._closed:
             deadline += period

@@ -8,7 +8,8 @@ and decides what a time from outside may do:
 - Continuity. The source's own time moves on by small steps. A step back or
   forward larger than `jump_usec` (a restarted simulator, a rebooted flight
   controller, a hostile packet stamped an hour ahead) is refused, and counted,
-  until `confirm` samples in a row carry on consistently from the new time;
+  until `confirm` samples in a row carry on from the new time, each later than
+  the one before by at most `jump_usec`;
   then the source is adopted at its new time (re-based so its next sample lands
   at the vehicle's present) and that is said. One stray timestamp can never move
   the vehicle clock.
@@ -78,8 +79,10 @@ class SourceClock:
 
     def _jumped(self, source_usec: int, last: int, now_usec: int) -> int | None:
         candidate = self._candidate
-        if candidate is not None and abs(source_usec - candidate[0]) <= self.jump_usec:
-            candidate = (max(candidate[0], source_usec), candidate[1] + 1)
+        # A new time is confirmed only by stamps that move on from it, as a clock's do: the
+        # same stamp sent again and again confirms nothing.
+        if candidate is not None and 0 < source_usec - candidate[0] <= self.jump_usec:
+            candidate = (source_usec, candidate[1] + 1)
         else:
             candidate = (source_usec, 1)
         self._candidate = candidate

@@ -121,8 +121,18 @@ class Autopilot:
     """The autopilot process with a simulator peer and a ground station, as a context manager."""
 
     def __init__(
-        self, log_dir: Path, extra_args: Sequence[str] = (), config_text: str | None = None
+        self,
+        log_dir: Path,
+        extra_args: Sequence[str] = (),
+        config_text: str | None = None,
+        *,
+        lockstep: bool = True,
+        gcs_url: str | None = None,
+        python_code: str | None = None,
     ) -> None:
+        """`lockstep` False runs the autopilot as against a real-time simulator; `gcs_url`
+        replaces the UDP ground station (the test then talks to that link itself);
+        `python_code` runs instead of `-m autopilot` (to inject a fault into a real process)."""
         self.log_dir = log_dir
         self.sim_port = free_udp_port()
         self.gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -139,13 +149,15 @@ class Autopilot:
         self.gps_on = True  # whether still frames carry the fixes that are due
         self.gcs_inbox: list[MAVLinkMessage] = []
         self.last_command: ActuatorCommand | None = None
+        entry = ["-c", python_code] if python_code is not None else ["-m", "autopilot"]
         args = [
-            sys.executable, "-m", "autopilot",
+            sys.executable, *entry,
             "--sim", f"udpin:{HOST}:{self.sim_port}",
-            "--gcs", f"udpout:{HOST}:{self.gcs_port}",
+            "--gcs", gcs_url or f"udpout:{HOST}:{self.gcs_port}",
             "--log-dir", str(log_dir),
-            "--lockstep",  # the test steps the frames, as a lockstep simulator does
         ]  # fmt: skip
+        if lockstep:
+            args.append("--lockstep")  # the test steps the frames, as a lockstep simulator does
         if config_text is not None:
             config = log_dir / "autopilot-test.toml"
             log_dir.mkdir(parents=True, exist_ok=True)
