@@ -27,6 +27,10 @@ RPM = spec("RPM")
 HIL_STATE_QUATERNION = spec("HIL_STATE_QUATERNION")
 HIL_ACTUATOR_CONTROLS = spec("HIL_ACTUATOR_CONTROLS")
 
+# The simulator's own component id (MAV_COMP_ID_USER27): its packets and the autopilot's
+# share the system id, and a log must tell them apart.
+SIMULATOR_COMPID = 51
+
 ACCEL_BITS = 0x007
 GYRO_BITS = 0x038
 MAG_BITS = 0x1C0

@@ -28,6 +28,7 @@ from typing import Any, Protocol, TextIO
 
 from drivers.hil import (
     HIL_ACTUATOR_CONTROLS,
+    SIMULATOR_COMPID,
     decode_actuators,
     encode_gps,
     encode_rpm,
@@ -58,7 +59,7 @@ class LinkOptions:
     peer_timeout_s: float = 5.0
     startup_timeout_s: float = 60.0
     sysid: int = 1
-    compid: int = 1
+    compid: int = SIMULATOR_COMPID
     pause_at_s: tuple[float, ...] = ()  # lockstep: hold still at each until resume() (SIGUSR1)
     spin_s: float = 0.002  # lockstep: poll this long for the answer before sleeping; 0: never
 
