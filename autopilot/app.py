@@ -143,7 +143,7 @@ class Autopilot:
             tap=self.tlog.write_all,
         )
         hil = self.hil
-        sink.watch_source(lambda: time.monotonic() - hil.last_frame_wall)
+        sink.watch_source(lambda: time.monotonic() - hil.last_sample_wall)
         self.sources.append(hil)
         self.sinks.append(sink)
         self.runner.sinks.append(sink)
@@ -250,7 +250,7 @@ class Autopilot:
             hil = self.hil
             if hil is None:
                 continue  # a free-running clock comes with the hardware sources
-            silent = time.monotonic() - hil.last_frame_wall
+            silent = time.monotonic() - hil.last_sample_wall
             if silent < self._silence_limit_s():
                 continue
             if hil.frames == 0:

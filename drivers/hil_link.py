@@ -101,7 +101,7 @@ class HilSource:
         self.report = SourceReport()
         self.frames = 0
         self.spin_hits = 0
-        self.last_frame_wall = time.monotonic()
+        self.last_sample_wall = time.monotonic()
         self._spin = AdaptiveSpin(spin_s)
         self._watch = list(watch)
         self._tap = tap
@@ -192,7 +192,7 @@ class HilSource:
             if tap is not None:
                 tap([raw.buf for raw in packets])
             return
-        self.last_frame_wall = time.monotonic()
+        self.last_sample_wall = time.monotonic()
         self.frames += 1
         samples, clock_usec = self._stamped(frame, sink.now_usec())
         try:

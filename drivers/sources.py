@@ -15,6 +15,8 @@ batches to a `SampleSink` (the control runner). Its contract, which
   own latency allowance; a sample that cannot be stamped (its source's clock
   jumped, went back, or never synchronised) is refused and counted.
 - Batches hold the samples that arrived together, in time order.
+- `last_sample_wall` is the monotonic time the last sample was handed over: the
+  host's watchdogs (the sinks' fallback to safe values) read it.
 - A source that drives the vehicle clock (the simulator in SITL) sets
   `SampleBatch.clock_usec`: the vehicle time the batch brings the clock to.
   Every other source leaves it None and the clock runs on its own.
@@ -86,6 +88,7 @@ class SampleSink(Protocol):
 
 class SampleSource(Protocol):
     name: str
+    last_sample_wall: float  # monotonic time of the last sample handed over (for watchdogs)
 
     async def run(self, sink: SampleSink) -> None: ...
 
