@@ -159,7 +159,8 @@ class Autopilot:
                 ]
                 tasks += [group.create_task(source.run(self)) for source in self.sources]
                 tasks += [group.create_task(sink.run()) for sink in self.sinks]
-                tasks.append(group.create_task(self._clock_keeper()))
+                keeper = self._clock_keeper() if self.hil is not None else self._free_run()
+                tasks.append(group.create_task(keeper))
                 await stop.wait()
                 for task in tasks:
                     task.cancel()
@@ -243,13 +244,28 @@ class Autopilot:
             if isinstance(event, WaypointReached):
                 self.gcs.mission_item_reached(event.seq)
 
+    async def _free_run(self) -> None:
+        """Hardware: the vehicle clock is the monotonic clock and the tick runs every CTRL_TS,
+        on absolute deadlines (`next += CTRL_TS`, no drift); a deadline missed by more than a
+        period (the process was stopped) restarts the schedule rather than bursting."""
+        wall = self._wall
+        deadline = time.monotonic()
+        while True:
+            period = self.runner.period_usec * 1e-6
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay < -period:
+                deadline = time.monotonic()
+            await asyncio.sleep(max(0.0, delay))
+            self.runner.advance_to(wall.now_usec())
+            self.after_delivery()
+
     async def _clock_keeper(self) -> None:
-        """Keep the vehicle's time moving when no source drives it, and say what is silent."""
+        """With the simulator driving the clock: run on without it while it is silent."""
+        hil = self.hil
+        assert hil is not None
         while True:
             await asyncio.sleep(self._keeper_period_s())
-            hil = self.hil
-            if hil is None:
-                continue  # a free-running clock comes with the hardware sources
             silent = time.monotonic() - hil.last_sample_wall
             if silent < self._silence_limit_s():
                 continue
