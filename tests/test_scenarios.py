@@ -32,7 +32,12 @@ CONTRACT_KEYS = {
     "control_overruns": int,
     "tlog": str,
 }
-WALL_CLOCK_KEYS = {"wall_time_s", "realtime_factor", "startup_wall_s", "tlog", "truth_csv"}
+# Measured on the wall clock, so they vary with the machine's load. control_overruns is
+# one: in lockstep an overrun is counted but changes nothing the vehicle does, which the
+# identical truth of two runs proves.
+WALL_CLOCK_KEYS = {
+    "wall_time_s", "realtime_factor", "startup_wall_s", "tlog", "truth_csv", "control_overruns"
+}
 
 
 def run_scenario(name: str, work_dir: Path) -> dict[str, Any]:
