@@ -18,8 +18,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn, TextIO
 
+from drivers.can.bus import BusConfig
+from drivers.can.settings import DroneCanSettings
 from drivers.links import LinkError, UdpLink, parse_url
-from drivers.tomlconfig import ConfigError, from_dict, read_toml
+from drivers.tomlconfig import ConfigError, from_dict, load, read_toml
+from sitl.can_nodes import ESC_NODE_ID, SERVO_NODE_ID, SimCanActuators, SimCanOptions
 from sitl.config import EnvironmentConfig, load_boat_config
 from sitl.link import LinkOptions, PeerSilent, SimLink
 from sitl.world import Fault, Home, World, truth_csv_header, truth_csv_row
@@ -27,6 +30,7 @@ from sitl.world import Fault, Home, World, truth_csv_header, truth_csv_row
 DEFAULT_CONNECT = "udpout:127.0.0.1:14560"
 DEFAULT_HOME = Home(lat_deg=37.9838, lon_deg=23.7275, heading_deg=0.0)
 MAX_SPIN_US = 100_000.0  # --spin-us: a missed poll holds the event loop this long
+UdpMulticastDefault = "239.74.163.2"  # python-can's IPv4 group
 FAULT_KINDS = ("gps_outage", "mag_outage", "imu_outage", "gcs_link_loss")
 
 
@@ -181,7 +185,56 @@ def build_parser() -> argparse.ArgumentParser:
         default=1,
         help="MAVLink system id of the simulator's packets (default 1)",
     )
+    add_can_arguments(p)
     return p
+
+
+def add_can_arguments(p: argparse.ArgumentParser) -> None:
+    """The jets on a CAN bus (sitl/can_nodes.py): `--actuators dronecan` and its bus."""
+    can = p.add_argument_group("CAN bus (--actuators dronecan)")
+    can.add_argument("--actuators", choices=("hil", "dronecan"), default="hil",
+                     help="where the jets' commands come from: the answers' "
+                          "HIL_ACTUATOR_CONTROLS (hil, default) or DroneCAN RawCommand and "
+                          "ArrayCommand on a CAN bus, to a simulated ESC node and servo node "
+                          "(dronecan); in lockstep the answers still pace the world")  # fmt: skip
+    can.add_argument("--can-interface", metavar="NAME", default="udp_multicast",
+                     help="python-can interface: socketcan, slcan, pcan, gs_usb, "
+                          "udp_multicast, virtual, ... (default udp_multicast)")  # fmt: skip
+    can.add_argument("--can-channel", metavar="CH", default=UdpMulticastDefault,
+                     help="the interface's channel: can0, /dev/ttyACM0, a multicast group "
+                          "with an optional :PORT for udp_multicast "
+                          f"(default {UdpMulticastDefault})")  # fmt: skip
+    can.add_argument("--can-bitrate", metavar="BPS", type=int, default=None,
+                     help="bus bitrate in bit/s (default: the interface's own)")
+    can.add_argument("--can-esc-node-id", metavar="N", type=int, default=ESC_NODE_ID,
+                     help=f"node id of the simulated ESC (default {ESC_NODE_ID})")
+    can.add_argument("--can-servo-node-id", metavar="N", type=int, default=SERVO_NODE_ID,
+                     help=f"node id of the simulated servos (default {SERVO_NODE_ID})")
+    can.add_argument("--can-config", metavar="FILE.toml",
+                     help="ESC slots, actuator ids and servo units from this file's "
+                          "[dronecan] table (the autopilot's config; default: the defaults "
+                          "of both)")  # fmt: skip
+
+
+def can_options(args: argparse.Namespace, config: Any) -> SimCanOptions | None:
+    """The CAN nodes' options from the flags, or None for `--actuators hil`."""
+    if args.actuators != "dronecan":
+        return None
+    for flag, value in (("--can-esc-node-id", args.can_esc_node_id),
+                        ("--can-servo-node-id", args.can_servo_node_id)):  # fmt: skip
+        if not 1 <= value <= 127:
+            raise UsageError(f"{flag}: must be 1..127, got {value}")
+    if args.can_esc_node_id == args.can_servo_node_id:
+        raise UsageError("--can-esc-node-id and --can-servo-node-id: must differ")
+    settings = (load(DroneCanSettings, args.can_config, "dronecan") if args.can_config
+                else DroneCanSettings())  # fmt: skip
+    return SimCanOptions(
+        bus=BusConfig(args.can_interface, args.can_channel, args.can_bitrate),
+        settings=settings,
+        esc_node_id=args.can_esc_node_id,
+        servo_node_id=args.can_servo_node_id,
+        battery_voltage_v=config.motor.battery_voltage_v,
+    )
 
 
 def main(argv: Sequence[str] | None = None, out: TextIO | None = None) -> int:
@@ -216,6 +269,7 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
         raise UsageError(f"--sysid: must be 1..255, got {args.sysid}")
     url = parse_url(args.connect, supported=("udpin", "udpout"))  # HIL frames are datagrams
     config = load_boat_config(args.config)
+    bus_options = can_options(args, config)
     scenario = load_scenario(args.scenario) if args.scenario else None
     seed = args.seed if args.seed is not None else (scenario.seed if scenario and scenario.seed
                                                     is not None else 0)  # fmt: skip
@@ -248,6 +302,10 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
                 raise UsageError(f"--truth {args.truth}: {exc.strerror}") from None
             truth = files.enter_context(TruthCsv(truth_file))
 
+        actuators = SimCanActuators.open(bus_options) if bus_options else None
+        if actuators is not None:
+            files.callback(actuators.close)
+            await actuators.start()
         async with await UdpLink.open(url) as endpoint:
             link = SimLink(
                 world,
@@ -255,6 +313,7 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
                 options,
                 on_step=truth.record if truth else None,
                 after_send=truth.write_pending if truth else None,
+                actuators=actuators,
             )
             loop = asyncio.get_running_loop()
             for sig in (signal.SIGINT, signal.SIGTERM):

@@ -63,6 +63,16 @@ class LinkOptions:
     spin_s: float = 0.002  # lockstep: poll this long for the answer before sleeping; 0: never
 
 
+class BusActuators(Protocol):
+    """Where the jets' commands come from instead of the answer's values (sitl.can_nodes)."""
+
+    async def lockstep_command(self, time_usec: int) -> ActuatorCommand: ...
+
+    def realtime_command(self, time_usec: int) -> ActuatorCommand: ...
+
+    def after_frame(self, frame: Any, motor_current_a: float) -> None: ...
+
+
 class PeerSilent(Exception):
     """The autopilot stopped answering in lockstep; the message is one line."""
 
@@ -118,14 +128,18 @@ class SimLink:
         on_step: Callable[[Any], None] | None = None,
         log: TextIO | None = None,
         after_send: Callable[[], None] | None = None,
+        actuators: BusActuators | None = None,
     ) -> None:
         """`on_step` sees every physics step's state; `after_send` runs once each frame
-        is on its way, for work the peer need not wait for."""
+        is on its way, for work the peer need not wait for. With `actuators` (a CAN bus)
+        the answers only pace the world: the values come from the bus."""
         self.world = world
         self.endpoint = endpoint
         self.options = options
         self.on_step = on_step
         self.after_send = after_send
+        self.actuators = actuators
+        self._answer_usec: int | None = None  # the time of the last answer matched
         self._spin = AdaptiveSpin(options.spin_s)
         self.stats = LinkStats()
         self.command = ActuatorCommand(0, 0.0, 0.0, 0.0)
@@ -191,6 +205,8 @@ class SimLink:
 
     def _step(self) -> tuple[bytes, int]:
         frame = self.world.advance(self.command, self.options.frame_usec, self.on_step)
+        if self.actuators is not None and frame.rpm:
+            self.actuators.after_frame(frame, self.world.state.motor_current_a)
         self.stats.frames += 1
         self.stats.sim_time_s = frame.time_usec * 1e-6
         last_sensor = frame.imu[-1].time_usec if frame.imu else frame.time_usec
@@ -208,6 +224,8 @@ class SimLink:
             await self._pause_if_due(loop)
             if self._stop.is_set():
                 return
+            if self.actuators is not None and self._answer_usec is not None:
+                self.command = await self.actuators.lockstep_command(self._answer_usec)
             datagram, expected = self._step()
             endpoint.send(datagram)
             first_sent = sent = loop.time()
@@ -254,6 +272,8 @@ class SimLink:
         period = opts.frame_usec * 1e-6 / opts.speedup
         deadline = started
         while not self._done():
+            if self.actuators is not None:
+                self.command = self.actuators.realtime_command(self.world.time_usec)
             datagram, _ = self._step()
             if self.stats.frames == 1:
                 # The schedule starts with the first frame: that step may have loaded or
@@ -306,6 +326,7 @@ class SimLink:
                     self.stats.stale_answers += 1
             elif t == expected:
                 self.command = decoded.command
+                self._answer_usec = t
                 self._answered = True
                 self._last_answer = now
                 matched = True

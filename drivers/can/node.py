@@ -28,6 +28,7 @@ to the handlers on the event loop's thread (or on whoever calls
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import hashlib
 import struct
 import time
@@ -194,10 +195,8 @@ class CanNode:
         if loop is None or self._wake_scheduled or self._closed:
             return
         self._wake_scheduled = True
-        try:
+        with contextlib.suppress(RuntimeError):  # the loop closed under us: shutting down
             loop.call_soon_threadsafe(self._woken)
-        except RuntimeError:  # the loop closed under us: shutting down
-            pass
 
     def _woken(self) -> None:
         self._wake_scheduled = False
