@@ -47,6 +47,9 @@ class SimulatedWorld(Protocol):
 
     def advance(self, command: ActuatorCommand, duration_usec: int, on_step: Any = None) -> Any: ...
 
+    @property
+    def state(self) -> Any: ...
+
 
 @dataclass(frozen=True)
 class LinkOptions:

@@ -41,7 +41,9 @@ from drivers.links.url import LinkError
 RECV_POLL_S = 0.05  # how often the reader looks at `closed` while the bus is quiet
 RECONNECT_S = 1.0
 QUEUE_FRAMES = 4096  # frames kept for the owner; past it the newest are dropped and counted
-ECHO_MEMORY = 512  # frames we sent, remembered to recognise their echo
+ECHOING_INTERFACES = ("udp_multicast",)  # the multicast loop hands our frames back to us
+ECHO_WINDOW_S = 2.0  # a frame we sent is expected back within this long, or forgotten
+ECHO_SWEEP_EVERY = 1024  # sends between sweeps of the forgotten ones
 CAN_ERR_BUSOFF = 0x40  # error-frame class bit (linux/can/error.h)
 UDP_MULTICAST_PORT = 43113  # python-can's default
 
@@ -131,8 +133,9 @@ class CanBus:
         self._lock = threading.Lock()
         self._closed = False
         self._up = True
-        self._sent_recently: collections.deque[tuple[int, bytes]] = collections.deque()
-        self._sent_counts: dict[tuple[int, bytes], int] = {}
+        self._echoes = config.interface in ECHOING_INTERFACES
+        self._sent_times: dict[tuple[int, bytes], collections.deque[float]] = {}
+        self._sends_since_sweep = 0
         self._thread = threading.Thread(target=self._read, name=f"can-{config}", daemon=True)
         self._thread.start()
 
@@ -174,29 +177,37 @@ class CanBus:
         return True
 
     def _remember(self, can_id: int, data: bytes) -> None:
-        key = (can_id, data)
+        if not self._echoes:
+            return
+        now = time.monotonic()
         with self._lock:
-            self._sent_recently.append(key)
-            self._sent_counts[key] = self._sent_counts.get(key, 0) + 1
-            if len(self._sent_recently) > ECHO_MEMORY:
-                old = self._sent_recently.popleft()
-                left = self._sent_counts[old] - 1
-                if left:
-                    self._sent_counts[old] = left
-                else:
-                    del self._sent_counts[old]
+            self._sent_times.setdefault((can_id, data), collections.deque()).append(now)
+            self._sends_since_sweep += 1
+            if self._sends_since_sweep >= ECHO_SWEEP_EVERY:
+                self._sends_since_sweep = 0
+                old = now - ECHO_WINDOW_S
+                for key in list(self._sent_times):
+                    times = self._sent_times[key]
+                    while times and times[0] < old:
+                        times.popleft()
+                    if not times:
+                        del self._sent_times[key]
 
     def is_echo(self, can_id: int, data: bytes) -> bool:
-        """Whether a received frame is one we sent (and takes it off the list if so)."""
-        key = (can_id, data)
+        """Whether a received frame is one we sent (udp_multicast loops our frames back).
+
+        Echoes come back in the order the frames went out, so each takes the oldest
+        send of the same frame within ECHO_WINDOW_S."""
+        if not self._echoes:
+            return False
+        old = time.monotonic() - ECHO_WINDOW_S
         with self._lock:
-            count = self._sent_counts.get(key, 0)
-            if not count:
+            times = self._sent_times.get((can_id, data))
+            while times and times[0] < old:
+                times.popleft()
+            if not times:
                 return False
-            if count == 1:
-                del self._sent_counts[key]
-            else:
-                self._sent_counts[key] = count - 1
+            times.popleft()
             return True
 
     # --- reading ---------------------------------------------------------------------------
