@@ -56,6 +56,20 @@ def build_parser() -> ArgumentParser:
         help="where the commands go: hil (HIL_ACTUATOR_CONTROLS to the simulator, the "
         "default), servo (a flight controller's PWM outputs), dronecan (ESCs and servos on CAN)",
     )
+    can = parser.add_argument_group("CAN bus (--actuators dronecan; defaults from [dronecan])")
+    can.add_argument(
+        "--can-interface",
+        metavar="NAME",
+        help="python-can interface: socketcan, slcan, pcan, gs_usb, udp_multicast, virtual, ...",
+    )
+    can.add_argument(
+        "--can-channel",
+        metavar="CH",
+        help="the interface's channel: can0, /dev/ttyACM0, PCAN_USBBUS1, or a multicast "
+        "group with an optional :PORT for udp_multicast",
+    )
+    can.add_argument("--can-bitrate", metavar="BPS", type=int, help="bus bitrate in bit/s")
+    can.add_argument("--can-node-id", metavar="N", type=int, help="our DroneCAN node id (1..127)")
     parser.add_argument(
         "--lockstep",
         action="store_true",
@@ -113,6 +127,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "actuators": args.actuators,
                 "sysid": args.sysid,
                 "lockstep": args.lockstep,
+                "can_interface": args.can_interface,
+                "can_channel": args.can_channel,
+                "can_bitrate": args.can_bitrate,
+                "can_node_id": args.can_node_id,
             },
         )
         overrides = dict(config.params)

@@ -20,6 +20,7 @@ clock and the tick free-runs every CTRL_TS.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import os
 import sys
@@ -36,6 +37,7 @@ from autopilot.params import Params
 from autopilot.runner import ControlRunner, Tick
 from autopilot.tlog import TlogWriter
 from autopilot.vehicle import SEVERITY_WARNING, Vehicle
+from drivers.can import open_dronecan
 from drivers.hil_link import HilSink, HilSource
 from drivers.links import Link, LinkError, UdpLink, open_link
 from drivers.mavlink import Encoder
@@ -121,6 +123,27 @@ class Autopilot:
             raise LinkError(
                 "--actuators hil: needs the simulator as a sensor source (--sensors hil)"
             )
+        if links.actuators == "dronecan":
+            self._open_dronecan()
+
+    def _open_dronecan(self) -> None:
+        """The ESCs and servos on CAN, and the ESCs' status as a source.
+
+        In SITL lockstep each frame's answer is preceded by a sync mark on the bus (see
+        drivers/can/sync.py), and the RPM the vehicle uses comes from the frames (the
+        bus's esc.Status arrive at times no frame fixes, which would make the run depend
+        on the machine); elsewhere the RPM comes from the ESCs.
+        """
+        hil = self.hil
+        lockstep_sim = hil is not None and self.config.links.lockstep
+        settings = dataclasses.replace(self.config.dronecan, sync_marks=lockstep_sim)
+        sink, source = open_dronecan(settings)
+        self.sinks.append(sink)
+        self.runner.sinks.append(sink)
+        self.sources.append(source)
+        self.runner.routes.setdefault("rpm", "hil" if lockstep_sim else source.name)
+        if hil is not None and lockstep_sim:
+            hil.before_answer.append(sink.sync_mark)
 
     async def _open_link(self, url: str) -> Link:
         link = await open_link(url)

@@ -17,6 +17,7 @@ from typing import Any
 
 from autopilot.estimation.config import EstimatorConfig
 from autopilot.params import PARAMETERS, ParamSpec
+from drivers.can.settings import DroneCanSettings
 from drivers.tomlconfig import ConfigError, bounded, from_dict, read_toml
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "autopilot.toml"
@@ -24,7 +25,8 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "autopilot.to
 SENSOR_BACKENDS = ("hil", "fc", "nmea")
 ACTUATOR_BACKENDS = ("hil", "servo", "dronecan")
 AVAILABLE_SENSORS: tuple[str, ...] = ("hil",)
-AVAILABLE_ACTUATORS: tuple[str, ...] = ("hil",)
+AVAILABLE_ACTUATORS: tuple[str, ...] = ("hil", "dronecan")
+ROUTE_SOURCES = (*SENSOR_BACKENDS, "dronecan")  # dronecan: the ESCs' status (rpm, esc)
 MEASUREMENT_NAMES = ("imu", "mag", "gps", "rpm", "heading", "pressure", "battery", "esc")
 
 
@@ -104,6 +106,7 @@ class AutopilotConfig:
     params: Mapping[str, float] = field(default_factory=dict)
     # measurement -> the one source kind that feeds it (e.g. gps = "nmea"); others: any.
     routes: Mapping[str, str] = field(default_factory=dict)
+    dronecan: DroneCanSettings = field(default_factory=DroneCanSettings)  # [dronecan]
     source: str = "defaults"
 
     @property
@@ -169,6 +172,8 @@ def load_config(
         estimator = from_dict(EstimatorConfig, data.get("estimator", {}), "estimator")
         params = _check_params(data.get("params", {}), "params", PARAMETERS)
         routes = _check_routes(data.get("routes", {}), "routes")
+        can_table = dict(data.get("dronecan", {}))
+        _dronecan(can_table, "dronecan.")
         _check_backends(from_dict(LinkConfig, links_table, "links"), "links.")
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
@@ -182,17 +187,46 @@ def load_config(
     for key, value in (overrides or {}).items():
         if value is None:
             continue
+        if key in _CAN_FLAGS:
+            can_table[_CAN_FLAGS[key]] = value
+            _dronecan(can_table, "", "--" + key.replace("_", "-"))
+            continue
         links_table[key] = list(value) if isinstance(value, tuple | list) else value
         _revalidate(links_table, "--" + key.replace("_", "-"))
     links = from_dict(LinkConfig, links_table, "links")
     if not links.gcs:
         raise ConfigError(f"{where}: links.gcs: at least one ground-station link is needed")
     return AutopilotConfig(
-        links=links, estimator=estimator, params=params, routes=routes, source=where
+        links=links,
+        estimator=estimator,
+        params=params,
+        routes=routes,
+        dronecan=_dronecan(can_table, "dronecan."),
+        source=where,
     )
 
 
-_SECTIONS = ("links", "estimator", "params", "routes")
+_SECTIONS = ("links", "estimator", "params", "routes", "dronecan")
+# --can-* flags -> keys of the [dronecan] table
+_CAN_FLAGS = {
+    "can_interface": "interface",
+    "can_channel": "channel",
+    "can_bitrate": "bitrate",
+    "can_node_id": "node_id",
+}
+
+
+def _dronecan(table: dict[str, Any], prefix: str, origin: str | None = None) -> DroneCanSettings:
+    """The [dronecan] table as settings; an error names the key, or the flag `origin`."""
+    try:
+        return from_dict(DroneCanSettings, table, prefix.rstrip("."))
+    except ConfigError as exc:
+        reason = str(exc)
+        if origin is not None:
+            raise ConfigError(f"{origin}: {reason.split(': ', 1)[-1]}") from None
+        if prefix and not reason.startswith(prefix):
+            reason = prefix + reason
+        raise ConfigError(reason) from None
 
 
 def _environment_value(variable: str, key: str, value: str) -> Any:
@@ -235,7 +269,7 @@ def _check_routes(table: Any, where: str) -> dict[str, str]:
     for name, value in table.items():
         if name not in MEASUREMENT_NAMES:
             raise ConfigError(f"{where}.{name}: not a measurement ({', '.join(MEASUREMENT_NAMES)})")
-        if value not in SENSOR_BACKENDS:
+        if value not in ROUTE_SOURCES:
             raise ConfigError(f"{where}.{name}: {value!r} is not a sensor source")
         routes[name] = value
     return routes

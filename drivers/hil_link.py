@@ -106,6 +106,9 @@ class HilSource:
         self._watch = list(watch)
         self._tap = tap
         self._closed = False
+        # Called with the frame's time right before each answer: a DroneCAN sink marks the
+        # bus there, so the simulator knows which commands the answer follows (drivers/can).
+        self.before_answer: list[Callable[[int], None]] = []
 
     @property
     def counters(self) -> dict[str, int]:
@@ -201,6 +204,8 @@ class HilSource:
             if tap is not None:
                 tap([raw.buf for raw in packets])  # the frame that broke it belongs in the log
             raise
+        for hook in self.before_answer:
+            hook(last_sensor)
         reply = self.sink.answer(last_sensor)
         if tap is not None:
             tap([raw.buf for raw in packets])

@@ -1,7 +1,7 @@
 """The simulated boat's ESC and servos as DroneCAN nodes (`python -m sitl --actuators dronecan`).
 
-Two nodes, each with its own node id, NodeStatus and GetNodeInfo, on a bus of
-their own (one python-can bus each, as two devices on one cable):
+Two nodes, each with its own node id, NodeStatus and GetNodeInfo, sharing one
+python-can bus (one socket and one reader thread, `BusHub`):
 - the ESC node takes `uavcan.equipment.esc.RawCommand` (the two jets' slots;
   both jets share one motor in the model, so it drives it with the mean of the
   two, and says once if they differ) and publishes `uavcan.equipment.esc.Status`
@@ -34,7 +34,7 @@ from typing import Any, TextIO
 
 import dronecan
 
-from drivers.can.bus import BusConfig, CanBus
+from drivers.can.bus import BusConfig, BusHub, CanBus
 from drivers.can.node import MODE_OPERATIONAL, CanNode, NodeIdentity
 from drivers.can.settings import RAW_MAX, DroneCanSettings
 from drivers.can.sync import FlexDebug, read_sync_mark
@@ -200,12 +200,8 @@ class SimCanActuators:
     def open(cls, options: SimCanOptions, log: TextIO | None = None) -> SimCanActuators:
         """Open both nodes' buses now (CanError, one line, when the bus cannot be opened)."""
         log = log if log is not None else sys.stderr
-        esc_bus = CanBus.open(options.bus)
-        try:
-            servo_bus = CanBus.open(options.bus)
-        except BaseException:
-            esc_bus.close()
-            raise
+        hub = BusHub(CanBus.open(options.bus))
+        esc_bus, servo_bus = hub.view(), hub.view()
         esc_node = CanNode(esc_bus, NodeIdentity(options.esc_node_id, "org.jetpilot.sim.esc"))
         servo_id = NodeIdentity(options.servo_node_id, "org.jetpilot.sim.servo")
         servo_node = CanNode(servo_bus, servo_id)

@@ -96,8 +96,14 @@ class Runner:
         plan: Plan,
         work_dir: Path,
         extra_params: Sequence[str] = (),
+        can_channel: str | None = None,
     ) -> None:
+        """`can_channel` (a udp_multicast GROUP:PORT) puts the jets on a CAN bus: both
+        processes run with `--actuators dronecan` on it."""
         self.path = path
+        self.can_args = ([] if can_channel is None else
+                         ["--actuators", "dronecan", "--can-interface", "udp_multicast",
+                          "--can-channel", can_channel])  # fmt: skip
         self.scenario = scenario
         self.plan = plan
         self.work_dir = work_dir
@@ -143,6 +149,7 @@ class Runner:
                 str(log_dir),
                 "--lockstep",
                 *param_args,
+                *self.can_args,
             ],
             self.work_dir / "autopilot.out",
         )
@@ -162,6 +169,7 @@ class Runner:
                 "--duration",
                 repr(duration),
                 *pause_args,
+                *self.can_args,
             ],
             self.work_dir / "sitl.out",
         )
@@ -556,6 +564,12 @@ def build_parser() -> ArgumentParser:
         default=[],
         help="autopilot parameter for this run, e.g. --param WP_SPEED=2 (repeatable)",
     )
+    parser.add_argument(
+        "--can-channel",
+        metavar="GROUP:PORT",
+        help="fly with the jets on a CAN bus: both processes --actuators dronecan on this "
+        "udp_multicast group and port, e.g. 239.74.163.2:43113",
+    )
     return parser
 
 
@@ -573,7 +587,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         work_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         fail(PROG, f"--work-dir {work_dir}: {exc.strerror}")
-    runner = Runner(path, scenario, plan, work_dir, args.param)
+    runner = Runner(path, scenario, plan, work_dir, args.param, args.can_channel)
     try:
         result = asyncio.run(runner.run())
     except LinkError as exc:

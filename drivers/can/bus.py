@@ -323,3 +323,82 @@ def _is_queue_full(exc: can.CanOperationError) -> bool:
 def _shutdown(bus: can.BusABC) -> None:
     with contextlib.suppress(can.CanError, OSError):
         bus.shutdown()
+
+
+class BusView:
+    """One node's share of a `CanBus` several nodes in one process sit on (one socket, one
+    reader thread): frames go to every view that wants them; sends and echoes are the bus's.
+    """
+
+    def __init__(self, hub: BusHub) -> None:
+        self.hub = hub
+        self.config = hub.bus.config
+        self.stats = hub.bus.stats
+        self.wanted: Callable[[int], bool] = lambda can_id: True
+        self.on_frames: Callable[[], None] | None = None
+        self.frames: collections.deque[tuple[int, bytes, float]] = collections.deque()
+
+    @property
+    def up(self) -> bool:
+        return self.hub.bus.up
+
+    def send(self, can_id: int, data: bytes) -> bool:
+        return self.hub.bus.send(can_id, data)
+
+    def is_echo(self, can_id: int, data: bytes) -> bool:
+        return self.hub.bus.is_echo(can_id, data)
+
+    def take_frames(self) -> list[tuple[int, bytes, float]]:
+        self.hub.spread()
+        frames = self.frames
+        out = []
+        while frames:
+            out.append(frames.popleft())
+        return out
+
+    def take_events(self) -> list[str]:
+        return self.hub.take_events(self)
+
+    def close(self) -> None:
+        self.hub.release(self)
+
+
+class BusHub:
+    """Shares one `CanBus` among `BusView`s; the bus closes with the last view."""
+
+    def __init__(self, bus: CanBus) -> None:
+        self.bus = bus
+        self.views: list[BusView] = []
+        self._events_to: BusView | None = None
+        bus.wanted = self._wanted
+        bus.on_frames = self._on_frames
+
+    def view(self) -> BusView:
+        view = BusView(self)
+        self.views.append(view)
+        if self._events_to is None:
+            self._events_to = view  # the bus's own events are said once, by the first view
+        return view
+
+    def _wanted(self, can_id: int) -> bool:
+        return any(view.wanted(can_id) for view in self.views)
+
+    def _on_frames(self) -> None:
+        for view in self.views:
+            if view.on_frames is not None:
+                view.on_frames()
+
+    def spread(self) -> None:
+        for can_id, data, arrival in self.bus.take_frames():
+            for view in self.views:
+                if view.wanted(can_id):
+                    view.frames.append((can_id, data, arrival))
+
+    def take_events(self, view: BusView) -> list[str]:
+        return self.bus.take_events() if view is self._events_to else []
+
+    def release(self, view: BusView) -> None:
+        if view in self.views:
+            self.views.remove(view)
+        if not self.views:
+            self.bus.close()

@@ -39,7 +39,7 @@ from typing import Any
 import dronecan
 from dronecan import transport
 
-from drivers.can.bus import CanBus
+from drivers.can.bus import BusView, CanBus
 from drivers.sources import SourceReport
 
 NodeStatus = dronecan.uavcan.protocol.NodeStatus
@@ -104,7 +104,7 @@ class CanNode:
 
     def __init__(
         self,
-        bus: CanBus,
+        bus: CanBus | BusView,
         identity: NodeIdentity,
         *,
         status_period_s: float = 1.0,
@@ -127,7 +127,7 @@ class CanNode:
         self._started = clock()
         self._listen_all = listen_all
         self._handlers: dict[tuple[int, bool], list[Handler]] = {}
-        self._message_dtids: set[int] = {NodeStatus.default_dtid}
+        self._message_dtids: set[int] = set()
         self._manager = transport.TransferManager()
         self._partial_started: dict[Any, float] = {}
         self._next_tid: dict[Any, int] = {}
