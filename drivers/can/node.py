@@ -136,6 +136,8 @@ class CanNode:
         self._wake_scheduled = False
         self._closed = False
         self.on_conflict: Callable[[int], None] | None = None
+        # Every transfer decoded, whatever its type (the monitor counts rates with it).
+        self.on_transfer: Callable[[transport.Transfer, float], None] | None = None
         self.subscribe_service(GetNodeInfo, self._answer_node_info)
         bus.wanted = self._wanted
 
@@ -242,6 +244,8 @@ class CanNode:
             self.report.refuse(kind, f"can: transfer from node {can_id & 0x7F} dropped: {exc}")
             return 0
         self.transfers_in += 1
+        if self.on_transfer is not None:
+            self.on_transfer(received, arrival)
         service = received.service_not_message
         if service and not received.request_not_response:
             self._on_response(received)

@@ -9,7 +9,10 @@ tick stopped for `stale_s` sends the safe set from `run`; `close()` sends it las
 
 When sets go out:
 - `run` streams the current set at `rate_hz` (50 Hz), drift-free, as ESCs want:
-  most stop their motor after a few hundred milliseconds without a command;
+  most stop their motor after a few hundred milliseconds without a command; a
+  turn of the stream is skipped when a tick's set went out less than a period
+  ago, so the bus sees a set at least every period and about `rate_hz` of them
+  while the ticks are slower than that;
 - a tick's new set goes out at once, so it does not wait up to a period, but
   never faster than the bus's budget: on a bus with a bitrate our sets may take
   at most `BUS_SHARE` of its frames (`max_sets_per_s`); a set the budget holds
@@ -42,6 +45,7 @@ ActuatorCmd = dronecan.uavcan.equipment.actuator.Command
 BUS_SHARE = 0.25  # at most this fraction of a real bus's frames are our command sets
 FRAME_BITS = 160  # an extended frame of 8 bytes with worst-case bit stuffing and spacing
 FRAMES_PER_SET = 3  # RawCommand 1 frame, ArrayCommand of two servos 2 frames
+STREAM_SKIP = 0.9  # the stream skips its turn when a tick's set went out this much of a period ago
 NO_BITRATE_INTERFACES = ("virtual", "udp_multicast")
 
 
@@ -73,6 +77,7 @@ class DroneCanSink(GuardedSink):
         self._unsent = False
         self._slots_len = max(settings.esc_indices) + 1
         self._stale_flagged = False
+        self._period_s = 1.0 / settings.rate_hz
         self._in_tick = False
 
     # --- what goes on the wire -------------------------------------------------------------
@@ -128,6 +133,10 @@ class DroneCanSink(GuardedSink):
         self._stale_health(False)
 
     def check(self, now: float | None = None) -> None:
+        """The stream: the current set, unless a tick's set went out within the period."""
+        fresh = self._clock() - self._last_send < STREAM_SKIP * self._period_s
+        if fresh and not self._unsent and not self._closed and not self.stale(now):
+            return
         super().check(now)
         self._stale_health(self._stale_said)
 

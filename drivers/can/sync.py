@@ -7,8 +7,9 @@ each other's order, so the bus carries a mark: right before it answers frame T
 the autopilot's sink sends the tick's RawCommand and ArrayCommand (if not sent
 already) and then a `dronecan.protocol.FlexDebug` (the standard type "for
 development purposes") with id `SYNC_MARK_ID` and T as five little-endian
-bytes (one frame; 2^40 us is 12 days of simulated time), at the lowest priority so a controller's transmit queue never puts it
-ahead of the commands. One sender's frames keep their order on a bus, so when
+bytes (one frame; 2^40 us is 12 days of simulated time), at the lowest priority
+so a controller's transmit queue never puts it ahead of the commands. One
+sender's frames keep their order on a bus, so when
 the simulator has heard mark T it has heard every command sent before it; it
 waits (bounded) for that mark on each answer and steps with the newest command
 heard before it. Same seed, same answers, same commands: the same run, byte for
