@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from typing import Any
 
 import dronecan
 
@@ -56,6 +57,19 @@ def max_sets_per_s(settings: DroneCanSettings) -> float:
     return settings.bitrate * BUS_SHARE / (FRAME_BITS * FRAMES_PER_SET)
 
 
+def fresh_messages(settings: DroneCanSettings) -> tuple[Any, Any]:
+    """A RawCommand of zeros in the jets' slots and an ArrayCommand of both servos at trim."""
+    raw = RawCommand(cmd=[0] * (max(settings.esc_indices) + 1))
+    kind = settings.command_type
+    servos = ArrayCommand(commands=[
+        ActuatorCmd(actuator_id=settings.nozzle_actuator_id, command_type=kind,
+                    command_value=settings.nozzle_value(0.0)),
+        ActuatorCmd(actuator_id=settings.bucket_actuator_id, command_type=kind,
+                    command_value=settings.bucket_value(0.0)),
+    ])  # fmt: skip
+    return raw, servos
+
+
 class DroneCanSink(GuardedSink):
     def __init__(
         self,
@@ -75,28 +89,29 @@ class DroneCanSink(GuardedSink):
         self._min_interval_s = 1.0 / max_sets_per_s(settings)
         self._last_send = -float("inf")
         self._unsent = False
-        self._slots_len = max(settings.esc_indices) + 1
         self._stale_flagged = False
         self._period_s = 1.0 / settings.rate_hz
+        self._raw, self._servos = fresh_messages(settings)
         self._in_tick = False
+        self._raw, self._servos = fresh_messages(settings)
 
     # --- what goes on the wire -------------------------------------------------------------
 
-    def encode(self, command: ActuatorCommand) -> tuple[object, object]:
-        """The (RawCommand, ArrayCommand) for a shaped command."""
+    def encode(self, command: ActuatorCommand) -> tuple[Any, Any]:
+        """The (RawCommand, ArrayCommand) for a shaped command.
+
+        The two messages are the sink's own, filled in place (building a dronecan
+        message costs about twice as much as packing it; bench/can.py): they hold
+        until the next call."""
         s = self.settings
         raw = round(min(max(command.throttle, 0.0), 1.0) * RAW_MAX)
-        cmd = [0] * self._slots_len
+        cmd = self._raw.cmd
         for slot in s.esc_indices:
             cmd[slot] = raw
-        kind = s.command_type
-        servos = [
-            ActuatorCmd(actuator_id=s.nozzle_actuator_id, command_type=kind,
-                        command_value=s.nozzle_value(command.nozzle)),
-            ActuatorCmd(actuator_id=s.bucket_actuator_id, command_type=kind,
-                        command_value=s.bucket_value(command.bucket)),
-        ]  # fmt: skip
-        return RawCommand(cmd=cmd), ArrayCommand(commands=servos)
+        nozzle, bucket = self._servos.commands
+        nozzle.command_value = s.nozzle_value(command.nozzle)
+        bucket.command_value = s.bucket_value(command.bucket)
+        return self._raw, self._servos
 
     def _send(self, command: ActuatorCommand) -> None:
         """GuardedSink's delivery: a tick's set (budgeted), the stream, the stale fallback
@@ -115,7 +130,7 @@ class DroneCanSink(GuardedSink):
         ok = self.node.broadcast(servos, priority) and ok
         self._last_send = now
         self._unsent = False
-        self.last_raw = list(raw.cmd)  # type: ignore[attr-defined]
+        self.last_raw = list(raw.cmd)
         if ok:
             self.sets_sent += 1
         else:
