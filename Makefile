@@ -39,6 +39,7 @@ bench: warm
 	$(BIN)/python bench/pid.py
 	$(BIN)/python bench/sitl.py
 	$(BIN)/python bench/loop.py
+	$(BIN)/python bench/can.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
