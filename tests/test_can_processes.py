@@ -4,7 +4,7 @@
   node (name, health, uptime) and the command rates (about 4 s);
 - the tools' errors are one line with exit 2 (about 1 s);
 - the square mission flown end to end with both processes `--actuators dronecan` on
-  udp_multicast, twice, against the HIL run (about 50 s: the bus round trip per
+  udp_multicast, twice, against the HIL run (70-120 s here: the bus round trip per
   frame makes the run ~8x real time instead of ~60x).
 
 Each test has a multicast port of its own (the group's port is the channel's
