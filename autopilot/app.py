@@ -37,7 +37,6 @@ from autopilot.params import Params
 from autopilot.runner import ControlRunner, Tick
 from autopilot.tlog import TlogWriter
 from autopilot.vehicle import SEVERITY_WARNING, Vehicle
-from drivers.can import open_dronecan
 from drivers.hil_link import HilSink, HilSource
 from drivers.links import Link, LinkError, UdpLink, open_link
 from drivers.mavlink import Encoder
@@ -134,6 +133,8 @@ class Autopilot:
         bus's esc.Status arrive at times no frame fixes, which would make the run depend
         on the machine); elsewhere the RPM comes from the ESCs.
         """
+        from drivers.can import open_dronecan  # the bus's libraries load only when used
+
         hil = self.hil
         lockstep_sim = hil is not None and self.config.links.lockstep
         settings = dataclasses.replace(self.config.dronecan, sync_marks=lockstep_sim)

@@ -234,6 +234,10 @@ class GuardedSink(abc.ABC):
         self._closed = True
         self._close()
 
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
     def take_events(self) -> list[str]:
         events, self.events = self.events, []
         return events

@@ -7,13 +7,16 @@ simulator, a flight controller, an ESC) would apply now; every test runs on each
 from __future__ import annotations
 
 import asyncio
+import itertools
 import math
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
+import dronecan
 import pytest
 
+from drivers.can import BusConfig, CanBus, CanNode, DroneCanSettings, NodeIdentity, open_dronecan
 from drivers.hil import decode_actuators
 from drivers.hil_link import HilSink
 from drivers.links import LoopbackLink
@@ -21,11 +24,16 @@ from drivers.mavlink import Encoder, Parser
 from drivers.samples import ActuatorCommand
 from drivers.sinks import GuardedSink, OutputLimits
 
+RawCommand = dronecan.uavcan.equipment.esc.RawCommand
+ArrayCommand = dronecan.uavcan.equipment.actuator.ArrayCommand
+
 
 @dataclass
 class Rig:
     sink: GuardedSink
     applied: Callable[[], ActuatorCommand | None]  # what the far end holds now
+    cleanup: Callable[[], None] = lambda: None
+    resolution: float = 1e-6  # the wire's: a float32, 14-bit ESC commands, float16 servos
 
 
 def _hil(limits: OutputLimits) -> Rig:
@@ -43,7 +51,43 @@ def _hil(limits: OutputLimits) -> Rig:
     return Rig(sink, applied)
 
 
-SINKS: dict[str, Callable[[OutputLimits], Rig]] = {"hil": _hil}
+_channels = itertools.count()
+
+
+def _dronecan(limits: OutputLimits) -> Rig:
+    """The sink on a virtual CAN bus, read back by a listener node with the dronecan package
+    (the default servo mapping: unitless, nozzle -1..1 as is, bucket up -1 .. down +1)."""
+    channel = f"jetpilot-sink-contract-{next(_channels)}-{time.monotonic_ns()}"
+    sink, _source = open_dronecan(
+        DroneCanSettings(interface="virtual", channel=channel), None, limits
+    )
+    listener = CanNode(CanBus.open(BusConfig("virtual", channel)), NodeIdentity(100, "org.test"))
+    raw: list[list[int]] = []
+    servos: list[dict[int, float]] = []
+    listener.subscribe(RawCommand, lambda m, _s, _t: raw.append(list(m.cmd)))
+    listener.subscribe(
+        ArrayCommand,
+        lambda m, _s, _t: servos.append({c.actuator_id: c.command_value for c in m.commands}),
+    )
+
+    def applied() -> ActuatorCommand | None:
+        if not sink.closed:
+            sink.check()  # the stream's turn: a set the bus budget held back goes out
+        deadline = time.monotonic() + 2.0
+        while len(servos) < sink.sets_sent and time.monotonic() < deadline:
+            listener.process_pending()
+            time.sleep(0.001)  # the virtual bus hands frames over on its reader thread
+        if not raw or not servos:
+            return None
+        nozzle_id = sink.settings.nozzle_actuator_id
+        bucket_id = sink.settings.bucket_actuator_id
+        throttle = max(raw[-1]) / 8191
+        return ActuatorCommand(0, throttle, servos[-1][nozzle_id], (servos[-1][bucket_id] + 1) / 2)
+
+    return Rig(sink, applied, listener.close, resolution=2e-3)
+
+
+SINKS: dict[str, Callable[[OutputLimits], Rig]] = {"hil": _hil, "dronecan": _dronecan}
 
 
 @pytest.fixture(params=sorted(SINKS))
@@ -58,6 +102,7 @@ def make(request: pytest.FixtureRequest) -> Iterator[Callable[..., Rig]]:
     yield factory
     for rig in rigs:
         rig.sink.close()
+        rig.cleanup()
 
 
 def values(command: ActuatorCommand | None) -> tuple[float, float, float]:
@@ -79,20 +124,20 @@ def test_an_armed_command_passes_inside_its_ranges_and_nan_never_reaches_the_wir
 ) -> None:
     rig = make()
     rig.sink.command(ActuatorCommand(1000, 0.6, -0.25, 0.5), armed=True)
-    assert values(rig.applied()) == pytest.approx((0.6, -0.25, 0.5), abs=1e-6)
+    assert values(rig.applied()) == pytest.approx((0.6, -0.25, 0.5), abs=rig.resolution)
     rig.sink.command(ActuatorCommand(2000, 1.5, -2.0, math.nan), armed=True)
-    assert values(rig.applied()) == pytest.approx((1.0, -1.0, 0.0), abs=1e-6)
+    assert values(rig.applied()) == pytest.approx((1.0, -1.0, 0.0), abs=rig.resolution)
 
 
 def test_slew_limits_hold_in_the_commands_own_time(make: Callable[..., Rig]) -> None:
     rig = make(nozzle_per_s=1.0, throttle_up_per_s=2.0, bucket_per_s=4.0)
     rig.sink.command(ActuatorCommand(0, 0.0, 0.0, 0.0), armed=True)
     rig.sink.command(ActuatorCommand(100_000, 1.0, 1.0, 1.0), armed=True)  # 0.1 s later
-    assert values(rig.applied()) == pytest.approx((0.2, 0.1, 0.4), abs=1e-6)
+    assert values(rig.applied()) == pytest.approx((0.2, 0.1, 0.4), abs=rig.resolution)
     rig.sink.command(ActuatorCommand(200_000, 0.0, 1.0, 1.0), armed=True)
     throttle, nozzle, _ = values(rig.applied())
     assert throttle == 0.0  # cutting the motor is never slowed down
-    assert nozzle == pytest.approx(0.2, abs=1e-6)
+    assert nozzle == pytest.approx(0.2, abs=rig.resolution)
 
 
 def test_no_tick_for_stale_s_makes_the_outputs_safe_and_says_so_once(
@@ -107,7 +152,7 @@ def test_no_tick_for_stale_s_makes_the_outputs_safe_and_says_so_once(
     events = rig.sink.take_events()
     assert len(events) == 1 and "no control tick" in events[0]
     rig.sink.command(ActuatorCommand(2000, 0.5, 0.0, 0.0), armed=True)
-    assert values(rig.applied()) == pytest.approx((0.5, 0.0, 0.0))
+    assert values(rig.applied()) == pytest.approx((0.5, 0.0, 0.0), abs=rig.resolution)
     assert "follow the control ticks again" in rig.sink.take_events()[0]
 
 
@@ -118,7 +163,7 @@ def test_silent_sensors_make_the_outputs_safe_even_while_ticks_go_on(
     silence = [0.0]
     rig.sink.watch_source(lambda: silence[0])
     rig.sink.command(ActuatorCommand(1000, 0.8, 0.3, 0.0), armed=True)
-    assert values(rig.applied()) == pytest.approx((0.8, 0.3, 0.0))
+    assert values(rig.applied()) == pytest.approx((0.8, 0.3, 0.0), abs=rig.resolution)
     silence[0] = 1.0
     rig.sink.command(ActuatorCommand(2000, 0.8, 0.3, 0.0), armed=True)
     assert values(rig.applied()) == SAFE

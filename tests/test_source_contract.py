@@ -1,24 +1,28 @@
 """One contract, every sample source (the specification in drivers/sources.py).
 
-Each entry of `SOURCES` says how to make a source on one end of a link and what its
-hardware (or simulator) sends: honest traffic with the samples it must yield, and
-hostile traffic. Every test runs on each entry, so a new source is one more entry.
+Each entry of `SOURCES` opens a source with its far end (the simulator's socket, a
+flight controller's serial line, an ESC on a CAN bus), and says what the far end
+sends: honest traffic, item by item with the samples each must yield, and hostile
+traffic. Every test runs on each entry, so a new source is one more entry.
 """
 
 from __future__ import annotations
 
 import asyncio
+import itertools
 import math
 import time
-from collections.abc import Callable, Coroutine
-from dataclasses import dataclass, field
+from collections.abc import Awaitable, Callable, Coroutine
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
+import dronecan
 import pytest
 
+from drivers.can import BusConfig, CanBus, CanNode, DroneCanSettings, NodeIdentity, open_dronecan
 from drivers.hil import HIL_GPS, HIL_SENSOR, RPM
 from drivers.hil_link import HilSink, HilSource
-from drivers.links import Faults, Link, LoopbackLink
+from drivers.links import LoopbackLink
 from drivers.mavlink import Encoder
 from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample
 from drivers.sources import Sample, SampleBatch, SampleSource, measurement
@@ -28,12 +32,13 @@ from sitl.world import Home, World
 
 HOME = Home(37.9838, 23.7275, 0.0)
 T = TypeVar("T")
+WAIT_S = 5.0
 
 
 class Collector:
     """A SampleSink that records what it is given; its clock is set by the test."""
 
-    def __init__(self, now_usec: int = 0) -> None:
+    def __init__(self, now_usec: int = 10_000_000) -> None:
         self.now = now_usec
         self.batches: list[SampleBatch] = []
 
@@ -51,28 +56,42 @@ class Collector:
 
 
 @dataclass
+class Opened:
+    source: SampleSource
+    send: Callable[[Any], None]  # one item of traffic from the far end
+    close: Callable[[], None]  # the far end and whatever the source does not own
+
+
+@dataclass
 class Case:
-    make: Callable[[Link], SampleSource]
-    honest: Callable[[], tuple[list[bytes], dict[str, int]]]  # chunks, samples expected by kind
-    hostile: Callable[[], list[bytes]]
-    stream: bool = False
+    open: Callable[[], Awaitable[Opened]]
+    honest: Callable[[], list[tuple[Any, dict[str, int]]]]  # items, samples each yields
+    hostile: Callable[[], list[Any]]
     drives_clock: bool = False
-    extra: dict[str, object] = field(default_factory=dict)
 
 
-def _hil_make(link: Link) -> SampleSource:
-    return HilSource(link, HilSink(link, Encoder(1, 1), lockstep=True))  # type: ignore[arg-type]
+# --- the simulator's HIL frames ------------------------------------------------------------------
 
 
-def _hil_honest() -> tuple[list[bytes], dict[str, int]]:
+async def _hil_open() -> Opened:
+    link, peer = LoopbackLink.pair()
+    source = HilSource(link, HilSink(link, Encoder(1, 1), lockstep=True))  # type: ignore[arg-type]
+    return Opened(source, peer.send, peer.close)
+
+
+def _hil_honest() -> list[tuple[Any, dict[str, int]]]:
     world = World(load_boat_config(), HOME, seed=5)
     frames = FrameEncoder(1, 51)
-    chunks = [frames.encode(world.advance(ActuatorCommand(0, 0, 0, 0), 30_000)) for _ in range(100)]
-    # 3 s of frames: IMU at 100 Hz, magnetometer at 50, GPS at 5, RPM at 10.
-    return chunks, {"imu": 300, "mag": 150, "gps": 15, "rpm": 30}
+    items = []
+    for _ in range(100):  # 3 s
+        frame = world.advance(ActuatorCommand(0, 0, 0, 0), 30_000)
+        counts = {"imu": len(frame.imu), "mag": len(frame.mag), "gps": len(frame.gps),
+                  "rpm": len(frame.rpm)}  # fmt: skip
+        items.append((frames.encode(frame), counts))
+    return items
 
 
-def _hil_hostile() -> list[bytes]:
+def _hil_hostile() -> list[Any]:
     enc = Encoder(1, 51)
     nan, inf = math.nan, math.inf
     return [
@@ -85,8 +104,47 @@ def _hil_hostile() -> list[bytes]:
     ]
 
 
+# --- ESC status on a CAN bus ---------------------------------------------------------------------
+
+EscStatus = dronecan.uavcan.equipment.esc.Status
+_channels = itertools.count()
+
+
+async def _can_open() -> Opened:
+    channel = f"jetpilot-source-contract-{next(_channels)}-{time.monotonic_ns()}"
+    sink, source = open_dronecan(DroneCanSettings(interface="virtual", channel=channel))
+    esc = CanNode(CanBus.open(BusConfig("virtual", channel)), NodeIdentity(60, "org.test.esc"))
+
+    def close() -> None:
+        sink.close()
+        esc.close()
+
+    return Opened(source, lambda status: esc.broadcast(status), close)
+
+
+def _can_honest() -> list[tuple[Any, dict[str, int]]]:
+    return [
+        (EscStatus(voltage=11.5, current=6.0, temperature=313.15, rpm=3000 + i, esc_index=i % 2),
+         {"rpm": 1, "esc": 1})
+        for i in range(40)
+    ]  # fmt: skip
+
+
+def _can_hostile() -> list[Any]:
+    """Reports with nothing usable: a slot we do not drive, or a reverse RPM (refused for the
+    RPM loop) together with a voltage or current that cannot be (refused as telemetry)."""
+    nan, inf = float("nan"), float("inf")
+    return [
+        EscStatus(voltage=11.5, current=6.0, rpm=4000, esc_index=7),
+        EscStatus(voltage=nan, current=6.0, rpm=-5000, esc_index=0),
+        EscStatus(voltage=11.5, current=inf, rpm=-1, esc_index=1),
+        EscStatus(voltage=1e9, current=-1e9, rpm=-(2**17), esc_index=1),
+    ]
+
+
 SOURCES: dict[str, Case] = {
-    "hil": Case(_hil_make, _hil_honest, _hil_hostile, drives_clock=True),
+    "hil": Case(_hil_open, _hil_honest, _hil_hostile, drives_clock=True),
+    "dronecan": Case(_can_open, _can_honest, _can_hostile),
 }
 
 
@@ -95,34 +153,44 @@ def case(request: pytest.FixtureRequest) -> Case:
     return SOURCES[request.param]
 
 
-async def feed(case: Case, chunks: list[bytes], sink: Collector) -> SampleSource:
-    """Run the source on one end of a loopback link and send `chunks` from the other."""
-    link, peer = LoopbackLink.pair(faults=Faults(fragment=case.stream), seed=7)
-    source = case.make(link)
-    task = asyncio.create_task(source.run(sink))
-    for chunk in chunks:
-        peer.send(chunk)
-        await asyncio.sleep(0)
-    deadline = time.monotonic() + 5.0
-    while link.pending() and time.monotonic() < deadline:
-        await asyncio.sleep(0.001)
-    for _ in range(5):
-        await asyncio.sleep(0)
-    source.close()
-    await asyncio.wait_for(task, 5.0)  # run() ends once closed
-    return source
+async def feed(case: Case, items: list[Any], expected_samples: int) -> tuple[Collector, Opened]:
+    """Run the source, send `items` from its far end, and wait (bounded) for the samples."""
+    opened = await case.open()
+    sink = Collector()
+    task = asyncio.create_task(opened.source.run(sink))
+    await asyncio.sleep(0)
+    try:
+        for item in items:
+            opened.send(item)
+            await asyncio.sleep(0)
+        deadline = time.monotonic() + WAIT_S
+        while len(sink.samples) < expected_samples and time.monotonic() < deadline:
+            await asyncio.sleep(0.002)
+    finally:
+        opened.source.close()
+        await asyncio.wait_for(task, WAIT_S)  # run() ends once closed
+        opened.close()
+    return sink, opened
 
 
 def run(coro: Coroutine[Any, Any, T]) -> T:
-    return asyncio.run(asyncio.wait_for(coro, 20.0))
+    return asyncio.run(asyncio.wait_for(coro, 30.0))
+
+
+def total(items: list[tuple[Any, dict[str, int]]]) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for _, each in items:
+        for kind, n in each.items():
+            counts[kind] = counts.get(kind, 0) + n
+    return {kind: n for kind, n in counts.items() if n}
 
 
 def test_honest_traffic_yields_every_sample_in_time_order_on_the_vehicle_clock(
     case: Case,
 ) -> None:
-    chunks, expected = case.honest()
-    sink = Collector()
-    run(feed(case, chunks, sink))
+    items = case.honest()
+    expected = total(items)
+    sink, _ = run(feed(case, [item for item, _ in items], sum(expected.values())))
     counts: dict[str, int] = {}
     for sample in sink.samples:
         counts[measurement(sample)] = counts.get(measurement(sample), 0) + 1
@@ -138,32 +206,36 @@ def test_honest_traffic_yields_every_sample_in_time_order_on_the_vehicle_clock(
 
 
 def test_hostile_traffic_is_counted_said_once_and_never_delivered_or_raised(case: Case) -> None:
-    chunks, _ = case.honest()
-    sink = Collector()
-    source = run(feed(case, [*chunks[:20], *case.hostile() * 3, *chunks[20:40]], sink))
+    items = case.honest()
+    hostile = case.hostile()
+    traffic = [*[i for i, _ in items[:20]], *hostile * 3, *[i for i, _ in items[20:40]]]
+    expected = sum(total(items[:40]).values())
+    sink, opened = run(feed(case, traffic, expected))
+    assert len(sink.samples) == expected  # the honest ones, all of them, and only them
     for sample in sink.samples:
         for name in sample.__slots__:  # type: ignore[union-attr]
             value = getattr(sample, name)
             values = value if isinstance(value, tuple) else (value,)
             assert all(math.isfinite(v) for v in values if isinstance(v, float)), sample
-    assert sum(source.counters.values()) >= len(case.hostile())
-    events = source.take_events()
+    assert sum(opened.source.counters.values()) >= len(hostile)
+    events = opened.source.take_events()
     assert len(events) == len(set(events)), events  # each kind said once
     assert all("\n" not in line for line in events)
     gps = [s for s in sink.samples if isinstance(s, GpsFix)]
     assert all(-90 <= g.lat_deg <= 90 and -180 <= g.lon_deg <= 180 for g in gps)
 
 
-def test_a_time_far_from_the_stream_moves_nothing(case: Case) -> None:
-    chunks, _ = case.honest()
-    sink = Collector()
-    run(feed(case, [*chunks[:10], *case.hostile(), *chunks[10:20]], sink))
+def test_no_sample_is_stamped_far_from_the_vehicle_clock(case: Case) -> None:
+    items = case.honest()
+    traffic = [*[i for i, _ in items[:10]], *case.hostile(), *[i for i, _ in items[10:20]]]
+    sink, _ = run(feed(case, traffic, sum(total(items[:20]).values())))
     times = [s.time_usec for s in sink.samples]
-    assert max(times) - min(times) < 10_000_000  # no sample from the stamp 30 years ahead
+    assert times and max(times) - min(times) < 10_000_000  # nothing from a stamp years away
+    assert max(times) <= sink.now + 50_000
 
 
 def test_it_notes_when_it_last_delivered(case: Case) -> None:
-    chunks, _ = case.honest()
+    items = case.honest()[:5]
     before = time.monotonic()
-    source = run(feed(case, chunks[:5], Collector()))
-    assert source.last_sample_wall >= before
+    _, opened = run(feed(case, [i for i, _ in items], sum(total(items).values())))
+    assert opened.source.last_sample_wall >= before

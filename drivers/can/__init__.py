@@ -14,37 +14,38 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import importlib
+from typing import TYPE_CHECKING, Any
 
-from drivers.can.bus import BusConfig, CanBus, CanError
-from drivers.can.esc_status import EscStatusSource
-from drivers.can.node import CanNode, NodeIdentity
-from drivers.can.settings import DroneCanSettings
-from drivers.can.sink import DroneCanSink
-from drivers.sinks import OutputLimits
+if TYPE_CHECKING:
+    from drivers.can.bus import BusConfig, CanBus, CanError
+    from drivers.can.esc_status import EscStatusSource
+    from drivers.can.node import CanNode, NodeIdentity
+    from drivers.can.open import bus_config, open_dronecan
+    from drivers.can.settings import DroneCanSettings
+    from drivers.can.sink import DroneCanSink
 
-AUTOPILOT_NODE_NAME = "org.jetpilot.autopilot"
+# The package's face loads nothing until a name is used: the autopilot's config reads
+# DroneCanSettings at every start, and the dronecan package's DSDL costs 0.15 s to load.
+_WHERE = {
+    "BusConfig": "bus",
+    "CanBus": "bus",
+    "CanError": "bus",
+    "CanNode": "node",
+    "NodeIdentity": "node",
+    "DroneCanSettings": "settings",
+    "DroneCanSink": "sink",
+    "EscStatusSource": "esc_status",
+    "bus_config": "open",
+    "open_dronecan": "open",
+}
 
 
-def bus_config(settings: DroneCanSettings) -> BusConfig:
-    return BusConfig(settings.interface, settings.channel, settings.bitrate)
-
-
-def open_dronecan(
-    settings: DroneCanSettings,
-    now_usec: Callable[[], int] | None = None,
-    limits: OutputLimits | None = None,
-) -> tuple[DroneCanSink, EscStatusSource]:
-    """Open the bus and our node on it: the sink (which owns the node) and the ESC source.
-
-    Raises `CanError` (one line) when the bus cannot be opened. Run `sink.run()` and
-    `source.run(sample_sink)` in the process's task group; `sink.close()` sends the
-    safe set and closes the bus. `now_usec` stamps the ESC samples (default: the
-    SampleSink's clock).
-    """
-    bus = CanBus.open(bus_config(settings))
-    node = CanNode(bus, NodeIdentity(settings.node_id, AUTOPILOT_NODE_NAME))
-    return DroneCanSink(node, settings, limits), EscStatusSource(node, settings, now_usec)
+def __getattr__(name: str) -> Any:
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'drivers.can' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"drivers.can.{module}"), name)
 
 
 __all__ = [

@@ -51,6 +51,7 @@ class EscStatusSource:
     ) -> None:
         """`now_usec` stamps samples (default: the sink's `now_usec` given to `run`)."""
         self.name = "dronecan"
+        self.last_sample_wall = time.monotonic()
         self.node = node
         self.settings = settings
         self.report = SourceReport()
@@ -112,6 +113,7 @@ class EscStatusSource:
             samples.append(EscTelemetry(now, index, max(rpm, 0.0), voltage, current, celsius))
             self.report.count("esc")
         if samples:
+            self.last_sample_wall = time.monotonic()
             sink.deliver(SampleBatch(self.name, samples))
 
     # --- silence ---------------------------------------------------------------------------

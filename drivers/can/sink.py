@@ -91,7 +91,6 @@ class DroneCanSink(GuardedSink):
         self._unsent = False
         self._stale_flagged = False
         self._period_s = 1.0 / settings.rate_hz
-        self._raw, self._servos = fresh_messages(settings)
         self._in_tick = False
         self._raw, self._servos = fresh_messages(settings)
 
