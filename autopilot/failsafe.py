@@ -4,9 +4,11 @@ Each failsafe latches: when its cause appears it acts and says so once (a
 STATUSTEXT line), when the cause goes away it says so once and clears. Like
 ArduPilot, clearing never switches the mode back; the operator does.
 
-- gcs: no ground-station heartbeat for FS_GCS_TIMEOUT, only after one was
-  seen and only while armed. FS_ACTION 0 HOLD, 1 RTL (HOLD if RTL is
-  impossible), 2 continue in AUTO (HOLD in any other mode).
+- gcs: no heartbeat from the ground station (SYSID_MYGCS; the GCS layer
+  decides which heartbeats count) for FS_GCS_TIMEOUT, only after one was seen,
+  only while armed and only with FS_GCS_ENABLE on. As in ArduPilot Rover:
+  FS_GCS_ENABLE 2 carries on in AUTO, otherwise FS_ACTION acts: 0 nothing,
+  1 RTL (HOLD if RTL is impossible), 2 HOLD.
 - gps: GPS silent past FS_GPS_TIMEOUT or without a 3D fix: reported only. The
   estimator dead-reckons through an outage and the mission goes on while its
   position stays healthy; a short outage must not stop a mission.
@@ -26,7 +28,13 @@ from __future__ import annotations
 
 from autopilot.arming import GPS_FIX_3D, SensorWatch
 from autopilot.modes import AUTO, HOLD, MANUAL_MODES, POSITION_MODES, RTL, ModeMachine, mode_name
-from autopilot.params import FS_ACTION_CONTINUE, FS_ACTION_RTL, Params
+from autopilot.params import (
+    FS_ACTION_NOTHING,
+    FS_ACTION_RTL,
+    FS_GCS_CONTINUE_AUTO,
+    FS_GCS_DISABLED,
+    Params,
+)
 from autopilot.types import NavState
 from drivers.samples import ActuatorCommand
 
@@ -65,7 +73,11 @@ class Failsafes:
         out: list[str] = []
 
         gcs_silent = None if self._gcs_usec is None else (time_usec - self._gcs_usec) * 1e-6
-        gcs_lost = gcs_silent is not None and gcs_silent > p["FS_GCS_TIMEOUT"]
+        gcs_lost = (
+            gcs_silent is not None
+            and gcs_silent > p["FS_GCS_TIMEOUT"]
+            and p["FS_GCS_ENABLE"] != FS_GCS_DISABLED
+        )
         if gcs_lost and machine.armed and not self.active["gcs"]:
             self.active["gcs"] = True
             out.append(
@@ -157,9 +169,11 @@ class Failsafes:
         return f"{before} -> HOLD"
 
     def _gcs_action(self, machine: ModeMachine, nav: NavState | None) -> str:
-        action = int(self._params["FS_ACTION"])
-        if action == FS_ACTION_CONTINUE and machine.mode == AUTO:
+        if self._params["FS_GCS_ENABLE"] == FS_GCS_CONTINUE_AUTO and machine.mode == AUTO:
             return "continuing AUTO"
+        action = int(self._params["FS_ACTION"])
+        if action == FS_ACTION_NOTHING:
+            return f"no action (FS_ACTION {action}), staying in {mode_name(machine.mode)}"
         if action == FS_ACTION_RTL:
             if machine.mode == RTL:
                 return "already in RTL"

@@ -1,10 +1,19 @@
 """The parameter table: every tunable a ground station can see and change.
 
-One table, `PARAMETERS`, holds each parameter's name (at most 16 characters,
-ArduPilot-style where ArduPilot has one), unit, range, default and description.
-The README's parameter table is generated from it (`python -m autopilot.params
---markdown`). Values are floats on the wire (MAV_PARAM_TYPE_REAL32); integral
-parameters are marked so a set to 2.5 is refused rather than rounded.
+One table, `PARAMETERS`, holds each parameter's name (at most 16 characters),
+unit, range, default, description and, for an enumeration, the meaning of each
+value. The README's parameter table is generated from it (`python -m
+autopilot.params --markdown`). Values are floats on the wire
+(MAV_PARAM_TYPE_REAL32); integral parameters are marked so a set to 2.5 is
+refused rather than rounded.
+
+A name ArduPilot Rover also uses means what it means there: ground stations
+label every such parameter with ArduPilot's own description, unit and value
+list, so a user who picks "Hold" must get a hold. Our range may be narrower than
+ArduPilot's, never wider, and an enumeration offers a subset of its values with
+their meanings. `tests/test_params_ardupilot.py` holds the table against
+ArduPilot Rover 4.6.3's definitions; a parameter of our own gets a name
+ArduPilot does not use.
 """
 
 from __future__ import annotations
@@ -23,12 +32,16 @@ class ParamSpec:
     unit: str
     description: str
     integral: bool = False
+    values: Mapping[int, str] | None = None  # an enumeration: value -> meaning
 
     def __post_init__(self) -> None:
         if len(self.name) > 16 or not self.name.isupper():
             raise ValueError(f"parameter name {self.name!r} must be upper-case, at most 16 chars")
         if not self.lo <= self.default <= self.hi:
             raise ValueError(f"{self.name}: default {self.default} outside [{self.lo}, {self.hi}]")
+        every_value = set(range(int(self.lo), int(self.hi) + 1))
+        if self.values is not None and (not self.integral or set(self.values) != every_value):
+            raise ValueError(f"{self.name}: an enumeration names every value of its range")
 
     def check(self, value: float) -> str | None:
         """The reason `value` cannot be stored, or None when it can."""
@@ -44,9 +57,13 @@ class ParamSpec:
 FORM_POSITIONAL = 0
 FORM_VELOCITY = 1
 
-FS_ACTION_HOLD = 0
+# FS_ACTION and FS_GCS_ENABLE, as ArduPilot Rover numbers them.
+FS_ACTION_NOTHING = 0
 FS_ACTION_RTL = 1
-FS_ACTION_CONTINUE = 2
+FS_ACTION_HOLD = 2
+FS_GCS_DISABLED = 0
+FS_GCS_ENABLED = 1
+FS_GCS_CONTINUE_AUTO = 2
 
 
 def _p(
@@ -57,8 +74,17 @@ def _p(
     unit: str,
     description: str,
     integral: bool = False,
+    values: Mapping[int, str] | None = None,
 ) -> ParamSpec:
-    return ParamSpec(name, default, lo, hi, unit, description, integral)
+    integral = integral or values is not None
+    return ParamSpec(name, default, lo, hi, unit, description, integral, values)
+
+
+def _enum(name: str, default: int, description: str, values: Mapping[int, str]) -> ParamSpec:
+    """An enumeration: its range is its values, each value's meaning goes in the description."""
+    meanings = ", ".join(f"{value} {meaning}" for value, meaning in values.items())
+    described = f"{description}: {meanings}"
+    return _p(name, default, min(values), max(values), "", described, values=values)
 
 
 PARAMETERS: tuple[ParamSpec, ...] = (
@@ -92,22 +118,45 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     # Guidance.
     _p("WP_RADIUS", 2.0, 0.2, 50.0, "m", "Waypoint acceptance radius"),
     _p("WP_SPEED", 1.5, 0.1, 10.0, "m/s", "Default mission speed"),
-    # Failsafes and arming.
-    _p(
+    # Failsafes and arming, numbered as ArduPilot Rover numbers them.
+    _enum(
         "FS_ACTION",
         FS_ACTION_HOLD,
-        0,
-        2,
+        "Failsafe action (on ground-station loss)",
+        {FS_ACTION_NOTHING: "Nothing", FS_ACTION_RTL: "RTL", FS_ACTION_HOLD: "Hold"},
+    ),
+    _enum(
+        "FS_GCS_ENABLE",
+        FS_GCS_ENABLED,
+        "Ground-station failsafe (no SYSID_MYGCS heartbeat for FS_GCS_TIMEOUT)",
+        {
+            FS_GCS_DISABLED: "Disabled",
+            FS_GCS_ENABLED: "Enabled",
+            FS_GCS_CONTINUE_AUTO: "Enabled Continue with Mission in Auto",
+        },
+    ),
+    _p("FS_GCS_TIMEOUT", 5.0, 2.0, 120.0, "s", "Ground-station heartbeat timeout"),
+    _enum("ARMING_CHECK", 1, "Pre-arm checks", {0: "None", 1: "All"}),
+    _p("SYSID_THISMAV", 1, 1, 255, "", "MAVLink system id of this vehicle", integral=True),
+    _p(
+        "SYSID_MYGCS",
+        255,
+        1,
+        255,
         "",
-        "On ground-station loss: 0 HOLD, 1 RTL, 2 continue AUTO",
+        "MAVLink system id of the ground station: only its heartbeats count for the "
+        "ground-station failsafe, only it may send MANUAL_CONTROL",
         integral=True,
     ),
-    _p("FS_GCS_TIMEOUT", 5.0, 1.0, 120.0, "s", "Ground-station heartbeat timeout"),
-    _p("ARMING_CHECK", 1, 0, 1, "", "Run the pre-arm checks (1) or skip them (0)", integral=True),
-    _p("SYSID_THISMAV", 1, 1, 255, "", "MAVLink system id of this vehicle", integral=True),
+    _enum(
+        "SYSID_ENFORCE",
+        0,
+        "Commands, mode changes and writes only from SYSID_MYGCS",
+        {0: "NotEnforced", 1: "Enforced"},
+    ),
     # Speed loop feed-forward and the optional inner RPM loop (the appendix's PI regulation).
     _p("CRUISE_SPEED", 1.5, 0.1, 10.0, "m/s", "Speed reached at CRUISE_THROTTLE (feed-forward)"),
-    _p("CRUISE_THROTTLE", 0.5, 0.0, 1.0, "", "Throttle giving CRUISE_SPEED (feed-forward)"),
+    _p("CRUISE_THROTTLE", 50.0, 0.0, 100.0, "%", "Throttle giving CRUISE_SPEED (feed-forward)"),
     _p(
         "RPM_LOOP_ENABLE",
         0,
@@ -136,19 +185,16 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     # Guidance: line-of-sight path following, approach, loiter.
     _p("WP_LOOKAHEAD", 5.0, 0.5, 100.0, "m", "Line-of-sight look-ahead distance along the leg"),
     _p("WP_SPEED_MIN", 0.3, 0.05, 5.0, "m/s", "Least speed when slowing for the final waypoint"),
-    _p("WP_ACCEL", 0.3, 0.02, 5.0, "m/s/s", "Deceleration planned for the final waypoint"),
+    _p("WP_ACCEL", 0.3, 0.02, 5.0, "m/s/s", "Waypoint acceleration (braking into the last one)"),
     _p("WP_CRAB_TC", 3.0, 0.0, 60.0, "s", "Crab (drift) estimate time constant; 0 disables"),
-    _p("LOIT_RADIUS", 2.0, 0.3, 100.0, "m", "Station-keeping radius in LOITER"),
+    _p("LOIT_RADIUS", 2.0, 0.3, 20.0, "m", "Station-keeping radius in LOITER"),
     _p("LOIT_SPEED_MAX", 1.0, 0.1, 5.0, "m/s", "Fastest speed used to regain the loiter point"),
     _p("LOIT_KP", 0.5, 0.01, 5.0, "1/s", "Loiter speed per metre of position error"),
-    _p(
+    _enum(
         "MIS_DONE_BEHAVE",
         1,
-        0,
-        1,
-        "",
-        "At the end of a mission: 0 hold (idle), 1 loiter at the last waypoint",
-        integral=True,
+        "At the end of a mission (loiter: at the last waypoint)",
+        {0: "Hold in Auto Mode", 1: "Loiter in Auto Mode"},
     ),
     _p(
         "RTL_DONE_BEHAVE",

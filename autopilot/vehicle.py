@@ -28,8 +28,9 @@ from autopilot.gcs.vehicle_api import (
     VehicleSnapshot,
 )
 from autopilot.guidance.events import CurrentItemChanged, MissionComplete, WaypointReached
+from autopilot.guidance.navigator import Task
 from autopilot.mission_items import MissionItem
-from autopilot.modes import HOLD, ManualInput, ModeMachine, VehicleOutput, mode_name
+from autopilot.modes import AUTO, HOLD, ManualInput, ModeMachine, VehicleOutput, mode_name
 from autopilot.params import Params
 from autopilot.types import NavState
 from drivers.geo import LocalFrame
@@ -281,10 +282,55 @@ class Vehicle:
         return reason
 
     def set_mission(self, items: list[MissionItem]) -> None:
+        """Store a checked mission. Replaced while AUTO flies the old one, the boat carries on
+        at the same item number in the new one (ArduPilot keeps its current index
+        too), and says so; it never stops silently."""
+        seq = self._seq_flown()
         self._mission = list(items)
         self._mission_current = 1 if len(items) > 1 else 0
-        if self.machine is not None:
-            self.machine.set_mission(self._mission)
+        if self.machine is None:
+            return
+        self.machine.set_mission(self._mission)
+        if seq is not None:
+            self._carry_on(self.machine, seq)
+
+    def _seq_flown(self) -> int | None:
+        """The item AUTO is flying now, or None when no mission is being flown."""
+        machine = self.machine
+        if machine is None or machine.mode != AUTO or machine.navigator.task is not Task.MISSION:
+            return None
+        mission = machine.navigator.mission
+        return None if mission is None or mission.done else mission.current_seq
+
+    def _carry_on(self, machine: ModeMachine, seq: int) -> None:
+        """AUTO after its mission was replaced: continue at item `seq` of the new one."""
+        navigator = machine.navigator
+        nav = self.nav()
+        last = len(self._mission) - 1
+        if nav is None or not nav.healthy:
+            machine.set_mode(HOLD, nav)
+            self.say(SEVERITY_WARNING, "Mission replaced in AUTO: no position to go on from, HOLD")
+            return
+        refused = navigator.start_mission(nav, seq)
+        mission = navigator.mission
+        if refused is None and mission is not None and not mission.done:
+            self._mission_current = mission.current_seq
+            text = f"Mission replaced in AUTO: continuing at item {mission.current_seq} of {last}"
+            self.say(SEVERITY_NOTICE, text)
+            return
+        # Nothing left to fly from there: done, as a completed mission is, where the boat is.
+        if self.params["MIS_DONE_BEHAVE"]:
+            navigator.loiter_at(nav.north_m, nav.east_m)
+            action = "loitering here"
+        else:
+            navigator.hold()
+            action = "holding"
+        text = f"Mission replaced in AUTO: nothing to fly from item {seq} of {last}, {action}"
+        self.say(SEVERITY_NOTICE, text)
+
+    def note_gcs_heartbeat(self, now: float) -> None:
+        """The ground station was heard at `now` seconds of the vehicle clock (GcsServer's)."""
+        self.failsafes.note_gcs_heartbeat(round(now * 1e6))
 
     def manual_control(self, x: float, y: float, z: float, r: float, buttons: int) -> None:
         if self.machine is not None:

@@ -14,7 +14,8 @@ is confirmed before the world moves on. The run therefore does not depend on the
 speed of the machine: the same scenario and seed give the same truth, byte for
 byte. Ground-station heartbeats go out once per second of the vehicle's time
 and stop during a `gcs_link_loss` fault; without such a fault the GCS
-failsafe is set to carry on (FS_ACTION=2), because a wall-clock process
+failsafe is set to carry on in AUTO (FS_GCS_ENABLE=2, ArduPilot Rover's
+"Enabled Continue with Mission in Auto"), because a wall-clock process
 cannot promise heartbeats in simulated time at 100x.
 
 Speed: `wall_time_s` runs from the vehicle's first frame (the first telemetry
@@ -113,8 +114,8 @@ class Runner:
         self.frame = LocalFrame(scenario.home.lat_deg, scenario.home.lon_deg)
         self.link_faults = [f for f in scenario.faults if f.kind == "gcs_link_loss"]
         params = [f"{name}={value!r}" for name, value in plan.params]
-        if not self.link_faults and not any(p.startswith("FS_ACTION=") for p in params):
-            params.append("FS_ACTION=2")
+        if not self.link_faults and not any(p.startswith("FS_GCS_ENABLE=") for p in params):
+            params.append("FS_GCS_ENABLE=2")
         self.params = [*params, *extra_params]
         self.failure: str | None = None
         self._gs: GroundStation | None = None

@@ -93,7 +93,7 @@ def test_minimum_throttle_while_heading_error_is_large() -> None:
 
 
 def test_feed_forward_gives_cruise_throttle_at_cruise_speed() -> None:
-    p = params(CRUISE_SPEED=2.0, CRUISE_THROTTLE=0.6)
+    p = params(CRUISE_SPEED=2.0, CRUISE_THROTTLE=60.0)
     c = Controllers(p)
     cmd = c.update(nav(0.0, 2.0), sp(2.0, 0.0), None, TS_US)
     assert cmd.throttle == pytest.approx(0.6)

@@ -80,13 +80,27 @@ def test_gcs_loss_rtl_and_continue_actions() -> None:
     rig.fs.note_gcs_heartbeat(0)
     assert rig.tick(6 * S) == ["Failsafe: GCS lost for 6.0 s, AUTO -> RTL"]
     assert rig.machine.mode == RTL
-    rig = Rig(FS_ACTION=2)
+    rig = Rig(FS_GCS_ENABLE=2)
     rig.fs.note_gcs_heartbeat(0)
     assert rig.tick(6 * S) == ["Failsafe: GCS lost for 6.0 s, continuing AUTO"]
     assert rig.machine.mode == AUTO
-    rig = Rig(LOITER, FS_ACTION=2)
+    rig = Rig(LOITER, FS_GCS_ENABLE=2)  # outside AUTO, FS_ACTION (2 Hold) acts
     rig.fs.note_gcs_heartbeat(0)
     assert rig.tick(6 * S) == ["Failsafe: GCS lost for 6.0 s, LOITER -> HOLD"]
+
+
+def test_gcs_loss_with_action_nothing_or_the_failsafe_disabled() -> None:
+    # ArduPilot Rover's numbers: FS_ACTION 0 is "Nothing", 2 is "Hold" (the default).
+    rig = Rig(FS_ACTION=0)
+    rig.fs.note_gcs_heartbeat(0)
+    assert rig.tick(6 * S) == [
+        "Failsafe: GCS lost for 6.0 s, no action (FS_ACTION 0), staying in AUTO"
+    ]
+    assert rig.machine.mode == AUTO
+    rig = Rig(FS_GCS_ENABLE=0)
+    rig.fs.note_gcs_heartbeat(0)
+    assert rig.tick(60 * S) == []
+    assert rig.machine.mode == AUTO and not rig.fs.active["gcs"]
 
 
 def test_gps_loss_is_reported_and_the_mission_dead_reckons() -> None:
@@ -126,7 +140,6 @@ def test_unhealthy_position_estimate_holds_in_position_modes_only() -> None:
         "Failsafe: position estimate unhealthy (0.5 m), no action in MANUAL"
     ]
     assert manual.machine.mode == MANUAL
-
 
 
 def test_imu_silence_holds_and_mag_silence_reports() -> None:

@@ -49,6 +49,7 @@ class FakeVehicle:
     arm_refusal: str | None = None
     calls: list[tuple[Any, ...]] = field(default_factory=list)
     missions: list[list[MissionItem]] = field(default_factory=list)
+    gcs_heard: list[float] = field(default_factory=list)
 
     def update(self, **changes: Any) -> None:
         self.snap = replace(self.snap, **changes)
@@ -111,6 +112,9 @@ class FakeVehicle:
     def reboot(self) -> str | None:
         self.calls.append(("reboot",))
         return None
+
+    def note_gcs_heartbeat(self, now: float) -> None:
+        self.gcs_heard.append(now)
 
     def snapshot(self) -> VehicleSnapshot:
         return self.snap

@@ -130,7 +130,7 @@ def test_set_message_interval_changes_disables_and_restores_a_rate() -> None:
 
 
 def test_set_message_interval_is_per_link() -> None:
-    server, _ = make_server()
+    server, _ = make_server(telemetry_period_s=TICK_S)  # this test ticks every 20 ms
     fast, plain = GcsWire(server, 0), GcsWire(server, 1, sysid=254)
     fast.send(command_long(511, 30.0, 20_000.0), 0.0)
     counts: list[Counter[str]] = [Counter(), Counter()]

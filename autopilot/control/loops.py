@@ -217,7 +217,8 @@ class Controllers:
 
     def feed_forward(self, speed_mps: float) -> float:
         p = self._params
-        return min(1.0, p["CRUISE_THROTTLE"] * abs(speed_mps) / p["CRUISE_SPEED"])
+        cruise_throttle = p["CRUISE_THROTTLE"] * 0.01  # percent, as ArduPilot Rover's
+        return min(1.0, cruise_throttle * abs(speed_mps) / p["CRUISE_SPEED"])
 
     def idle(self, time_usec: int) -> ActuatorCommand:
         """Motor off, nozzle centred, bucket up; the loops restart from zero afterwards."""

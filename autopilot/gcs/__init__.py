@@ -1,12 +1,15 @@
 """The ground-station side of MAVLink: identity, parameters, missions, commands, telemetry.
 
-Pure protocol logic on decoded pymavlink messages and injected time; the
-codec and the sockets live in `drivers/`, the asyncio shell in `autopilot/app.py`.
+Pure protocol logic on injected time; every incoming message is checked into a
+value at this layer's edge (`inbound.py`) before a handler sees it. The codec and
+the sockets live in `drivers/`, the asyncio shell in `autopilot/app.py`.
 """
 
 from autopilot.gcs.commands import Command, CommandHandler
+from autopilot.gcs.fields import Refusal
 from autopilot.gcs.identity import CAPABILITIES, autopilot_version, base_mode, heartbeat
-from autopilot.gcs.mission_protocol import MissionProtocol, decode_item, encode_item
+from autopilot.gcs.inbound import CHECKERS
+from autopilot.gcs.mission_protocol import MissionProtocol, encode_item
 from autopilot.gcs.params_protocol import ParamsProtocol
 from autopilot.gcs.server import GcsServer
 from autopilot.gcs.telemetry import DATA_STREAMS, DEFAULT_RATES_HZ, StreamSchedule, Telemetry
@@ -36,6 +39,7 @@ __all__ = [
     "ACRO",
     "AUTO",
     "CAPABILITIES",
+    "CHECKERS",
     "DATA_STREAMS",
     "DEFAULT_RATES_HZ",
     "GUIDED",
@@ -55,6 +59,7 @@ __all__ = [
     "GcsServer",
     "MissionProtocol",
     "ParamsProtocol",
+    "Refusal",
     "Reply",
     "StreamSchedule",
     "Telemetry",
@@ -62,7 +67,6 @@ __all__ = [
     "VehicleSnapshot",
     "autopilot_version",
     "base_mode",
-    "decode_item",
     "encode_item",
     "heartbeat",
     "statustext",

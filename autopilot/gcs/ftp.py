@@ -11,8 +11,6 @@ import struct
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from autopilot.gcs.wire import sender
-
 PAYLOAD_LEN = 251
 _HEADER = struct.Struct("<HBBBBBBI")  # seq, session, opcode, size, req_opcode, burst, pad, offset
 
@@ -30,12 +28,8 @@ _PATH_OPS = {3, 4, 8, 10, 12, 13, 14}  # list, open, remove, rmdir, truncate, re
 _SESSION_OPS = {5, 7, 15}  # read, write, burst read
 
 
-def reply(
-    msg: mav.MAVLink_file_transfer_protocol_message,
-) -> mav.MAVLink_file_transfer_protocol_message:
-    payload = bytes(msg.payload)
-    if len(payload) < _HEADER.size:
-        raise ValueError(f"FTP payload of {len(payload)} bytes is shorter than its header")
+def reply(payload: bytes, src: tuple[int, int]) -> mav.MAVLink_file_transfer_protocol_message:
+    """The answer to a checked FILE_TRANSFER_PROTOCOL payload (251 bytes) from `src`."""
     seq, session, opcode, *_ = _HEADER.unpack_from(payload)
     if opcode in (OP_TERMINATE_SESSION, OP_RESET_SESSIONS):
         out = _HEADER.pack((seq + 1) & 0xFFFF, session, OP_ACK, 0, opcode, 0, 0, 0)
@@ -47,7 +41,6 @@ def reply(
         else:
             error = ERR_UNKNOWN_COMMAND
         out = _HEADER.pack((seq + 1) & 0xFFFF, session, OP_NAK, 1, opcode, 0, 0, 0) + bytes([error])
-    src = sender(msg)
     return mav.MAVLink_file_transfer_protocol_message(
         target_network=0,
         target_system=src[0],

@@ -4,9 +4,22 @@ Upload: MISSION_COUNT -> MISSION_REQUEST_INT for the lowest missing seq (sent at
 once, MAVSDK gives up after 0.5 s) -> MISSION_ITEM_INT (or legacy MISSION_ITEM)
 -> ... -> MISSION_ACK. Items may come twice or out of order; a request that got
 no answer is repeated after `timeout_s`, `max_retries` times, then the upload is
-cancelled. Every item is decoded into `MissionItem` and checked as it arrives;
-the first bad one ends the upload with an error ACK and the stored mission is
-kept. Only a complete, valid upload replaces it (through `on_mission`).
+cancelled. Every item arrives checked (`inbound_mission.py`); a refused one
+ends its sender's upload with the error ACK and the stored mission is kept.
+Only a complete, valid upload replaces it (through `on_mission`).
+
+One upload at a time, and it blocks nobody for long: another sender's
+MISSION_COUNT is refused (MAV_MISSION_DENIED and a STATUSTEXT saying when to
+try again) only while the upload makes progress, that is within `timeout_s` of
+its start or of its last new item. An upload that stalls longer is taken over
+by the next sender, and its owner is told. A MISSION_COUNT repeated by the
+owner restarts the upload but not its clock, so counts alone (one every few
+seconds, from a confused or hostile station) never hold the protocol.
+
+The mission cannot be cleared while AUTO flies it (as ArduPilot's
+`AP_Mission::clear` refuses while running): a MISSION_CLEAR_ALL or an empty
+upload then gets MAV_MISSION_DENIED and a STATUSTEXT. A non-empty upload in
+AUTO is accepted; the vehicle decides how it carries on and says so.
 
 Download is stateless: MISSION_REQUEST_LIST -> MISSION_COUNT, then any
 MISSION_REQUEST(_INT) is answered with MISSION_ITEM_INT from the stored mission,
@@ -20,53 +33,36 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from autopilot.gcs.fields import Refusal
+from autopilot.gcs.inbound_mission import (
+    MissionAck,
+    MissionClearAll,
+    MissionCount,
+    MissionItemIn,
+    MissionRequest,
+    MissionRequestList,
+)
 from autopilot.gcs.vehicle_api import VehicleSnapshot
-from autopilot.gcs.wire import Reply, sender
+from autopilot.gcs.wire import Reply
 from autopilot.mission_items import (
-    DO_CHANGE_SPEED,
-    DO_JUMP,
     GLOBAL_FRAMES,
     MISSION_TYPE_MISSION,
-    NAV_COMMANDS_WITH_POSITION,
-    NAV_LOITER_TIME,
     NAV_WAYPOINT,
-    SUPPORTED_COMMANDS,
     MissionItem,
-    check_item,
+    check_mission,
 )
 
-ItemMessage: TypeAlias = mav.MAVLink_mission_item_int_message | mav.MAVLink_mission_item_message
+Peer = tuple[int, int]
 _DEG_E7 = 1e7
-
-
-def decode_item(msg: ItemMessage) -> MissionItem:
-    """A MISSION_ITEM_INT or legacy MISSION_ITEM as a MissionItem (x/y to degrees in global
-    frames; otherwise x/y are kept as the raw param5/param6)."""
-    x, y = float(msg.x), float(msg.y)
-    if isinstance(msg, mav.MAVLink_mission_item_int_message) and msg.frame in GLOBAL_FRAMES:
-        x, y = x / _DEG_E7, y / _DEG_E7
-    return MissionItem(
-        seq=msg.seq,
-        command=msg.command,
-        frame=msg.frame,
-        param1=msg.param1,
-        param2=msg.param2,
-        param3=msg.param3,
-        param4=msg.param4,
-        lat_deg=x,
-        lon_deg=y,
-        alt_m=msg.z,
-        autocontinue=bool(msg.autocontinue),
-    )
 
 
 def encode_item(
     item: MissionItem, target: tuple[int, int], current: bool
 ) -> mav.MAVLink_mission_item_int_message:
+    """An accepted item as MISSION_ITEM_INT (check_item made sure x/y fit its int32)."""
     scale = _DEG_E7 if item.frame in GLOBAL_FRAMES else 1.0
     return mav.MAVLink_mission_item_int_message(
         target_system=target[0],
@@ -87,28 +83,6 @@ def encode_item(
     )
 
 
-def error_type(item: MissionItem) -> int:
-    """The MAV_MISSION_RESULT for an item `check_item` refused."""
-    if item.command not in SUPPORTED_COMMANDS and not (
-        item.seq == 0 and item.command == NAV_WAYPOINT
-    ):
-        return mav.MAV_MISSION_UNSUPPORTED
-    positional = item.command in NAV_COMMANDS_WITH_POSITION or item.seq == 0
-    if positional:
-        if item.frame not in GLOBAL_FRAMES:
-            return mav.MAV_MISSION_UNSUPPORTED_FRAME
-        lat_ok = math.isfinite(item.lat_deg) and -90.0 <= item.lat_deg <= 90.0
-        if not lat_ok or (item.seq > 0 and item.lat_deg == 0.0 and item.lon_deg == 0.0):
-            return mav.MAV_MISSION_INVALID_PARAM5_X
-        if not (math.isfinite(item.lon_deg) and -180.0 <= item.lon_deg <= 180.0):
-            return mav.MAV_MISSION_INVALID_PARAM6_Y
-    if item.command == DO_CHANGE_SPEED:
-        return mav.MAV_MISSION_INVALID_PARAM2
-    if item.command in (NAV_LOITER_TIME, DO_JUMP):
-        return mav.MAV_MISSION_INVALID_PARAM1
-    return mav.MAV_MISSION_INVALID
-
-
 def home_item(snapshot: VehicleSnapshot, stored: MissionItem | None) -> MissionItem:
     """Item 0 of a download: the current home, else the uploaded home slot, else zeros."""
     if snapshot.home_lat_deg is not None and snapshot.home_lon_deg is not None:
@@ -124,14 +98,19 @@ def home_item(snapshot: VehicleSnapshot, stored: MissionItem | None) -> MissionI
 @dataclass(slots=True)
 class _Upload:
     link: int
-    peer: tuple[int, int]
+    peer: Peer
     count: int
     items: dict[int, MissionItem]
-    deadline: float
+    deadline: float  # of the pending request
+    progress_at: float  # the upload's start or its last new item: its own clock
     retries: int = 0
 
     def lowest_missing(self) -> int:
         return next(seq for seq in range(self.count) if seq not in self.items)
+
+
+def _who(peer: Peer) -> str:
+    return f"{peer[0]}/{peer[1]}"
 
 
 class MissionProtocol:
@@ -150,6 +129,7 @@ class MissionProtocol:
         self._max_items = max_items
         self._items: list[MissionItem] = []
         self._upload: _Upload | None = None
+        self._notices: list[tuple[int, Reply]] = []  # for other links, sent at the next tick
 
     @property
     def items(self) -> list[MissionItem]:
@@ -162,139 +142,160 @@ class MissionProtocol:
 
     # Upload.
 
-    def on_count(self, link: int, msg: mav.MAVLink_mission_count_message, now: float) -> Reply:
-        peer = sender(msg)
+    def on_count(self, link: int, msg: MissionCount, now: float, running: bool) -> Reply:
+        """`running`: AUTO is flying the stored mission (an empty upload would clear it)."""
+        peer = msg.src
         if msg.mission_type != MISSION_TYPE_MISSION:
             return self._ack(peer, mav.MAV_MISSION_UNSUPPORTED, msg.mission_type)
         upload = self._upload
-        if upload is not None and (upload.link, upload.peer) != (link, peer):
-            reply = self._ack(peer, mav.MAV_MISSION_DENIED)
-            reply.reason = "mission upload refused: another upload is in progress"
-            return reply
+        started = now
+        if upload is not None and (upload.link, upload.peer) == (link, peer):
+            started = upload.progress_at  # a repeated count restarts the upload, not its clock
+        elif upload is not None:
+            idle = now - upload.progress_at
+            if idle <= self._timeout_s:
+                reply = self._ack(peer, mav.MAV_MISSION_DENIED)
+                reply.reason = (
+                    f"mission upload refused: {_who(upload.peer)} is uploading; "
+                    f"free {self._timeout_s - idle:.1f} s after its last item"
+                )
+                return reply
+            self._cancel(upload, f"taken over by {_who(peer)} after {idle:.1f} s without an item")
         self._upload = None
         if msg.count > self._max_items:
             reply = self._ack(peer, mav.MAV_MISSION_NO_SPACE)
             reply.reason = f"mission of {msg.count} items refused: at most {self._max_items}"
             return reply
         if msg.count == 0:
-            return self._accept(peer, [])
-        self._upload = _Upload(link, peer, msg.count, {}, now + self._timeout_s)
+            return self._clear(peer, running)
+        self._upload = _Upload(link, peer, msg.count, {}, now + self._timeout_s, started)
         return Reply([self._request(peer, 0)])
 
-    def on_item(self, link: int, msg: ItemMessage, now: float) -> Reply:
+    def on_item(self, link: int, msg: MissionItemIn, now: float) -> Reply:
         upload = self._upload
-        peer = sender(msg)
-        if msg.mission_type != MISSION_TYPE_MISSION:
+        peer = msg.src
+        if msg.item is None:
             return self._ack(peer, mav.MAV_MISSION_UNSUPPORTED, msg.mission_type)
+        seq = msg.item.seq
         if upload is None or (upload.link, upload.peer) != (link, peer):
-            return Reply(reason=f"mission item {msg.seq} ignored: no upload in progress")
-        if not 0 <= msg.seq < upload.count:
-            return Reply(reason=f"mission item {msg.seq} ignored: the upload has {upload.count}")
-        if msg.seq in upload.items:
+            return Reply(reason=f"mission item {seq} ignored: no upload of yours in progress")
+        if not seq < upload.count:
+            return Reply(reason=f"mission item {seq} ignored: the upload has {upload.count}")
+        if seq in upload.items:
             # A duplicate: the request it answers is already satisfied; the timeout re-asks.
             return Reply()
-        item = decode_item(msg)
-        reason = check_item(item)
-        if reason is not None:
-            self._upload = None
-            reply = self._ack(peer, error_type(item))
-            reply.reason = f"mission refused: {reason}"
-            return reply
-        upload.items[msg.seq] = item
+        upload.items[seq] = msg.item
+        upload.progress_at = now
         if len(upload.items) == upload.count:
             self._upload = None
-            items = [upload.items[seq] for seq in range(upload.count)]
-            reason = _check_jumps(items)
-            if reason is not None:
-                reply = self._ack(peer, mav.MAV_MISSION_INVALID_PARAM1)
-                reply.reason = f"mission refused: {reason}"
+            items = [upload.items[s] for s in range(upload.count)]
+            problem = check_mission(items)
+            if problem is not None:
+                reply = self._ack(peer, problem.error)
+                reply.reason = f"mission refused: {problem.text}"
                 return reply
             return self._accept(peer, items)
         upload.retries = 0
         upload.deadline = now + self._timeout_s
         return Reply([self._request(peer, upload.lowest_missing())])
 
-    def on_gcs_ack(self, link: int, msg: mav.MAVLink_mission_ack_message) -> Reply:
+    def on_refused_item(self, link: int, peer: Peer, refusal: Refusal) -> Reply:
+        """An item the edge refused: it ends its sender's upload; the stored mission stays."""
+        upload = self._upload
+        if upload is not None and (upload.link, upload.peer) == (link, peer):
+            self._upload = None
+        return self._ack(peer, refusal.mission_error)
+
+    def on_gcs_ack(self, link: int, msg: MissionAck) -> Reply:
         """A ground station's MISSION_ACK: ends a download (nothing to do) or cancels its upload."""
         upload = self._upload
-        if upload is not None and (upload.link, upload.peer) == (link, sender(msg)):
+        if upload is not None and (upload.link, upload.peer) == (link, msg.src):
             self._upload = None
-            return Reply(reason=f"mission upload cancelled by the ground station ({msg.type})")
+            return Reply(reason=f"mission upload cancelled by the ground station ({msg.result})")
         return Reply()
 
     def next_deadline(self) -> float:
         """When `tick` next has something to do (inf when no upload is waiting)."""
+        if self._notices:
+            return -math.inf
         return math.inf if self._upload is None else self._upload.deadline
 
-    def tick(self, now: float) -> tuple[int, Reply] | None:
-        """Re-request a missing item whose request timed out; give up after the retries."""
+    def tick(self, now: float) -> list[tuple[int, Reply]]:
+        """Notices for other links, and the re-request of an item whose request timed out;
+        the upload is given up after the retries."""
+        out, self._notices = self._notices, []
         upload = self._upload
         if upload is None or now < upload.deadline:
-            return None
+            return out
         if upload.retries >= self._max_retries:
             self._upload = None
             reply = self._ack(upload.peer, mav.MAV_MISSION_OPERATION_CANCELLED)
-            missing = upload.lowest_missing()
-            reply.reason = f"mission upload timed out waiting for item {missing}"
-            return upload.link, reply
+            reply.reason = f"mission upload timed out waiting for item {upload.lowest_missing()}"
+            out.append((upload.link, reply))
+            return out
         upload.retries += 1
         upload.deadline = now + self._timeout_s
-        return upload.link, Reply([self._request(upload.peer, upload.lowest_missing())])
+        out.append((upload.link, Reply([self._request(upload.peer, upload.lowest_missing())])))
+        return out
 
     # Download and clear.
 
-    def on_request_list(
-        self, msg: mav.MAVLink_mission_request_list_message, snapshot: VehicleSnapshot
-    ) -> Reply:
-        peer = sender(msg)
+    def on_request_list(self, msg: MissionRequestList, snapshot: VehicleSnapshot) -> Reply:
+        peer = msg.src
         count = len(self._download(snapshot)) if msg.mission_type == MISSION_TYPE_MISSION else 0
         return Reply([mav.MAVLink_mission_count_message(peer[0], peer[1], count, msg.mission_type)])
 
-    def on_request(
-        self,
-        msg: mav.MAVLink_mission_request_int_message | mav.MAVLink_mission_request_message,
-        snapshot: VehicleSnapshot,
-    ) -> Reply:
-        peer = sender(msg)
+    def on_request(self, msg: MissionRequest, snapshot: VehicleSnapshot) -> Reply:
+        peer = msg.src
         if msg.mission_type != MISSION_TYPE_MISSION:
             return self._ack(peer, mav.MAV_MISSION_UNSUPPORTED, msg.mission_type)
         items = self._download(snapshot)
-        if not 0 <= msg.seq < len(items):
+        if not msg.seq < len(items):
             reply = self._ack(peer, mav.MAV_MISSION_INVALID_SEQUENCE)
             reply.reason = f"mission item {msg.seq} requested: the mission has {len(items)}"
             return reply
         current = msg.seq == snapshot.mission_current
         return Reply([encode_item(items[msg.seq], peer, current)])
 
-    def on_clear_all(self, msg: mav.MAVLink_mission_clear_all_message) -> Reply:
-        peer = sender(msg)
+    def on_clear_all(self, link: int, msg: MissionClearAll, running: bool) -> Reply:
+        peer = msg.src
         if msg.mission_type != MISSION_TYPE_MISSION:
             return self._ack(peer, mav.MAV_MISSION_UNSUPPORTED, msg.mission_type)
+        return self._clear(peer, running, link)
+
+    # Helpers.
+
+    def _clear(self, peer: Peer, running: bool, link: int | None = None) -> Reply:
+        if running:
+            reply = self._ack(peer, mav.MAV_MISSION_DENIED)
+            reply.reason = "mission clear refused: AUTO is flying it (change mode first)"
+            return reply
+        upload = self._upload
+        if upload is not None and (upload.link, upload.peer) != (link, peer):
+            self._cancel(upload, f"the mission was cleared by {_who(peer)}")
         self._upload = None
         return self._accept(peer, [])
 
-    # Helpers.
+    def _cancel(self, upload: _Upload, why: str) -> None:
+        """End another sender's upload and tell it, on its own link, at the next tick."""
+        reply = self._ack(upload.peer, mav.MAV_MISSION_OPERATION_CANCELLED)
+        reply.reason = f"mission upload by {_who(upload.peer)} cancelled: {why}"
+        self._notices.append((upload.link, reply))
+        self._upload = None
 
     def _download(self, snapshot: VehicleSnapshot) -> list[MissionItem]:
         stored_home = self._items[0] if self._items else None
         return [home_item(snapshot, stored_home), *self._items[1:]]
 
-    def _accept(self, peer: tuple[int, int], items: list[MissionItem]) -> Reply:
+    def _accept(self, peer: Peer, items: list[MissionItem]) -> Reply:
         self._on_mission(list(items))
         self._items = items
         return self._ack(peer, mav.MAV_MISSION_ACCEPTED)
 
     @staticmethod
-    def _request(peer: tuple[int, int], seq: int) -> mav.MAVLink_mission_request_int_message:
+    def _request(peer: Peer, seq: int) -> mav.MAVLink_mission_request_int_message:
         return mav.MAVLink_mission_request_int_message(peer[0], peer[1], seq, MISSION_TYPE_MISSION)
 
     @staticmethod
-    def _ack(peer: tuple[int, int], result: int, mission_type: int = MISSION_TYPE_MISSION) -> Reply:
+    def _ack(peer: Peer, result: int, mission_type: int = MISSION_TYPE_MISSION) -> Reply:
         return Reply([mav.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type)])
-
-
-def _check_jumps(items: list[MissionItem]) -> str | None:
-    for item in items:
-        if item.command == DO_JUMP and not 1 <= item.param1 < len(items):
-            return f"item {item.seq}: jump target {item.param1:g} beyond the last item"
-    return None

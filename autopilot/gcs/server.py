@@ -1,36 +1,107 @@
 """`GcsServer`: the vehicle's side of MAVLink for any number of ground-station links.
 
-Pure: it takes decoded pymavlink messages and the time (`now`, monotonic
+Pure: it takes parsed pymavlink messages and the time (`now`, monotonic
 seconds) and returns pymavlink messages; the caller packs them with the codec
 (sysid SYSID_THISMAV, compid 1) and sends them. Replies go to the link a request
 came in on; telemetry, heartbeats, STATUSTEXT from `say`, parameter changes and
 MISSION_ITEM_REACHED go to every link. Incoming messages need their header
 (`get_srcSystem()`), which every parsed message has.
+
+Every message passes the same gate before a handler sees it:
+1. it must be for us (target system and component 0 or ours);
+2. a write (a command, a mode change, a parameter or mission write, a guided
+   target, a stream rate) from a system other than SYSID_MYGCS is refused when
+   SYSID_ENFORCE is 1; MANUAL_CONTROL is taken from SYSID_MYGCS only, always
+   (as ArduPilot Rover does);
+3. its checker (`inbound.CHECKERS`) turns it into a checked value or a refusal.
+A refusal gets the answer its message expects (COMMAND_ACK DENIED, MISSION_ACK
+with the MAV_MISSION error of the field, the PARAM_VALUE still stored), is
+counted in `refusals` by message and reason, and is explained by a STATUSTEXT
+and a log line (`take_notes`) the first time that reason is seen.
+
+Only SYSID_MYGCS's heartbeats (and its MANUAL_CONTROL) keep the ground-station
+failsafe quiet, as in ArduPilot; the server tells the vehicle
+(`VehicleApi.note_gcs_heartbeat`).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from autopilot.gcs import ftp
-from autopilot.gcs.commands import Command, CommandHandler
+from autopilot.gcs.commands import CommandHandler, set_mode_command
+from autopilot.gcs.fields import Refusal
 from autopilot.gcs.identity import heartbeat
+from autopilot.gcs.inbound import (
+    CHECKERS,
+    DataStreamRequest,
+    FtpRequest,
+    Heartbeat,
+    ManualControl,
+    ParamRequestRead,
+    ParamSet,
+    PositionTarget,
+    Timesync,
+    check,
+)
+from autopilot.gcs.inbound_commands import READ_ONLY_COMMANDS, Command, SetMode
+from autopilot.gcs.inbound_mission import (
+    GuidedTarget,
+    MissionAck,
+    MissionClearAll,
+    MissionCount,
+    MissionItemIn,
+    MissionRequest,
+    MissionRequestList,
+    MissionSetCurrent,
+)
 from autopilot.gcs.mission_protocol import MissionProtocol
 from autopilot.gcs.params_protocol import ParamsProtocol
 from autopilot.gcs.telemetry import Telemetry
 from autopilot.gcs.vehicle_api import VehicleApi, VehicleSnapshot
-from autopilot.gcs.wire import COMPID, Reply, addressed_to_us, sender, statustext
+from autopilot.gcs.wire import COMPID, Reply, addressed_to_us, char_field, sender, statustext
 from autopilot.mission_items import MissionItem
+from autopilot.mode_numbers import AUTO
 from autopilot.params import Params
 
 Message: TypeAlias = mav.MAVLink_message
-# Incoming messages are dispatched by id, so each handler knows the concrete class.
+# Incoming messages are dispatched by id, so each route knows the concrete class.
 Incoming: TypeAlias = Any
-_GUIDED_ITEM = 2  # MISSION_ITEM current=2: a guided target, not part of an upload
+# The period at which the shell ticks the server (one HIL frame): the fastest telemetry.
+TELEMETRY_PERIOD_S = 0.03
+SAY_SEVERITY = mav.MAV_SEVERITY_WARNING
+
+
+@dataclass(frozen=True, slots=True)
+class Route:
+    """How one message id is handled once checked.
+
+    `writes(msg)`: whether SYSID_ENFORCE guards it; `mygcs_only`: taken from
+    SYSID_MYGCS only, enforced or not; `nak(link, msg, refusal)`: the answer to a
+    refusal, for the link it came in on.
+    """
+
+    handle: Callable[[int, Any, float], Reply]
+    writes: Callable[[Incoming], bool]
+    nak: Callable[[int, Incoming, Refusal], list[Message]]
+    mygcs_only: bool = False
+
+
+def _always(_msg: Incoming) -> bool:
+    return True
+
+
+def _never(_msg: Incoming) -> bool:
+    return False
+
+
+def _no_answer(_link: int, _msg: Incoming, _refusal: Refusal) -> list[Message]:
+    return []
 
 
 class GcsServer:
@@ -42,10 +113,12 @@ class GcsServer:
         sysid: int | None = None,
         mission_timeout_s: float = 1.0,
         mission_retries: int = 5,
+        telemetry_period_s: float = TELEMETRY_PERIOD_S,
     ) -> None:
         self.sysid = int(params["SYSID_THISMAV"]) if sysid is None else sysid
         self._vehicle = vehicle
-        self._telemetry = Telemetry()
+        self._params_table = params
+        self._telemetry = Telemetry(fastest_s=telemetry_period_s)
         self._params = ParamsProtocol(params)
         self._mission = MissionProtocol(vehicle.set_mission, mission_timeout_s, mission_retries)
         self._commands = CommandHandler(vehicle, self._telemetry, self.sysid)
@@ -57,30 +130,49 @@ class GcsServer:
         self._chunk_id = 0
         self._state: tuple[int, bool, int] | None = None
         self._mission_seq: int | None = None
+        self._refusals: dict[str, dict[str, int]] = {}
+        self._said: set[str] = set()
+        self._notes: list[str] = []
+        self.ignored: dict[str, int] = {}  # parsed messages no route takes, by name
         params.observe(self._on_param_change)
-        self._dispatch: dict[int, Callable[[int, Incoming, float], Reply]] = {
-            mav.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._param_list,
-            mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ: lambda _l, m, _n: self._params.request_read(m),
-            mav.MAVLINK_MSG_ID_PARAM_SET: lambda _l, m, _n: self._params.set(m),
-            mav.MAVLINK_MSG_ID_MISSION_COUNT: self._mission.on_count,
-            mav.MAVLINK_MSG_ID_MISSION_ITEM_INT: self._mission_item,
-            mav.MAVLINK_MSG_ID_MISSION_ITEM: self._mission_item,
-            mav.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._mission_request_list,
-            mav.MAVLINK_MSG_ID_MISSION_REQUEST_INT: self._mission_request,
-            mav.MAVLINK_MSG_ID_MISSION_REQUEST: self._mission_request,
-            mav.MAVLINK_MSG_ID_MISSION_ACK: lambda link, m, _n: self._mission.on_gcs_ack(link, m),
-            mav.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: lambda _l, m, _n: self._mission.on_clear_all(m),
-            mav.MAVLINK_MSG_ID_MISSION_SET_CURRENT: self._mission_set_current,
-            mav.MAVLINK_MSG_ID_COMMAND_LONG: self._command_long,
-            mav.MAVLINK_MSG_ID_COMMAND_INT: self._command_int,
-            mav.MAVLINK_MSG_ID_SET_MODE: lambda _l, m, _n: self._commands.on_set_mode(m),
-            mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: (
-                lambda _l, m, _n: self._commands.on_set_position_target(m)
+        self._routes = self._build_routes()
+        unchecked = sorted(set(self._routes) - set(CHECKERS))
+        if unchecked:
+            raise RuntimeError(f"message ids {unchecked} have a handler but no checker")
+
+    def _build_routes(self) -> dict[int, Route]:
+        mission_nak = self._mission_nak
+        command_nak = self._command_nak
+        return {
+            mav.MAVLINK_MSG_ID_HEARTBEAT: Route(self._heartbeat, _never, _no_answer),
+            mav.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: Route(self._param_list, _never, _no_answer),
+            mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ: Route(self._param_read, _never, _no_answer),
+            mav.MAVLINK_MSG_ID_PARAM_SET: Route(self._param_set, _always, self._param_nak),
+            mav.MAVLINK_MSG_ID_MISSION_COUNT: Route(self._mission_count, _always, mission_nak),
+            mav.MAVLINK_MSG_ID_MISSION_ITEM_INT: Route(self._mission_item, _always, mission_nak),
+            mav.MAVLINK_MSG_ID_MISSION_ITEM: Route(self._mission_item, _always, mission_nak),
+            mav.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: Route(self._request_list, _never, mission_nak),
+            mav.MAVLINK_MSG_ID_MISSION_REQUEST_INT: Route(self._request_item, _never, mission_nak),
+            mav.MAVLINK_MSG_ID_MISSION_REQUEST: Route(self._request_item, _never, mission_nak),
+            mav.MAVLINK_MSG_ID_MISSION_ACK: Route(self._mission_ack, _never, _no_answer),
+            mav.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: Route(self._clear_all, _always, mission_nak),
+            mav.MAVLINK_MSG_ID_MISSION_SET_CURRENT: Route(
+                self._mission_set_current, _always, self._set_current_nak
             ),
-            mav.MAVLINK_MSG_ID_MANUAL_CONTROL: self._manual_control,
-            mav.MAVLINK_MSG_ID_TIMESYNC: self._timesync,
-            mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: self._request_data_stream,
-            mav.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: self._ftp,
+            mav.MAVLINK_MSG_ID_COMMAND_LONG: Route(self._command, _writes_command, command_nak),
+            mav.MAVLINK_MSG_ID_COMMAND_INT: Route(self._command, _writes_command, command_nak),
+            mav.MAVLINK_MSG_ID_SET_MODE: Route(self._set_mode, _always, self._set_mode_nak),
+            mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: Route(
+                self._position_target, _always, _no_answer
+            ),
+            mav.MAVLINK_MSG_ID_MANUAL_CONTROL: Route(
+                self._manual_control, _always, _no_answer, mygcs_only=True
+            ),
+            mav.MAVLINK_MSG_ID_TIMESYNC: Route(self._timesync, _never, _no_answer),
+            mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: Route(
+                self._request_data_stream, _always, _no_answer
+            ),
+            mav.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: Route(self._ftp, _never, _no_answer),
         }
 
     # Links and peers.
@@ -94,8 +186,13 @@ class GcsServer:
     def links(self) -> list[int]:
         return self._telemetry.links
 
+    @property
+    def handled_ids(self) -> list[int]:
+        """Every message id a handler takes (each has a checker)."""
+        return sorted(self._routes)
+
     def seconds_since_gcs_heartbeat(self, now: float) -> float | None:
-        """Since the newest ground-station HEARTBEAT on any link; None if none was ever heard."""
+        """Since the newest SYSID_MYGCS HEARTBEAT on any link; None if none was ever heard."""
         if not self._gcs_heartbeat:
             return None
         return now - max(self._gcs_heartbeat.values())
@@ -106,6 +203,16 @@ class GcsServer:
     @property
     def mission(self) -> list[MissionItem]:
         return self._mission.items
+
+    @property
+    def refusals(self) -> dict[str, dict[str, int]]:
+        """Messages refused at the edge: by message name, then by reason ("param1:inf")."""
+        return {name: dict(reasons) for name, reasons in self._refusals.items()}
+
+    def take_notes(self) -> list[str]:
+        """The lines for the log since the last call: each kind of refusal, the first time."""
+        notes, self._notes = self._notes, []
+        return notes
 
     # Input.
 
@@ -122,23 +229,45 @@ class GcsServer:
             snapshot = self._vehicle.snapshot()
             out.append(heartbeat(snapshot.custom_mode, snapshot.armed, snapshot.system_status))
         msg_id = msg.get_msgId()
-        if msg_id == mav.MAVLINK_MSG_ID_HEARTBEAT:
-            if msg.type == mav.MAV_TYPE_GCS:
-                self._gcs_heartbeat[link] = now
+        route = self._routes.get(msg_id)
+        if route is None:
+            name = msg.get_type()
+            self.ignored[name] = self.ignored.get(name, 0) + 1
             return out
-        handler = self._dispatch.get(msg_id)
-        if handler is None or not addressed_to_us(msg, self.sysid):
+        if not addressed_to_us(msg, self.sysid):
+            return out
+        value = self._refusal_for_sender(route, msg, src) or check(msg, self._params_table)
+        if isinstance(value, Refusal):
+            out.extend(route.nak(link, msg, value))
+            out.extend(self._refused(value))
             return out
         self._handling_link = link
         try:
-            reply = handler(link, msg, now)
+            reply = route.handle(link, value, now)
         finally:
             self._handling_link = None
         out.extend(reply.messages)
-        if reply.reason is not None:
-            out.extend(self._text(reply.severity, reply.reason))
+        out.extend(self._reason(reply))
         self._note_state(self._vehicle.snapshot(), now)
         return out
+
+    def _refusal_for_sender(
+        self, route: Route, msg: Incoming, src: tuple[int, int]
+    ) -> Refusal | None:
+        mygcs = int(self._params_table["SYSID_MYGCS"])
+        if src[0] == mygcs:
+            return None
+        name = msg.get_type()
+        if route.mygcs_only:
+            text = f"{name} from system {src[0]} refused: taken from SYSID_MYGCS ({mygcs}) only"
+            return Refusal(name, "sysid", text, mav.MAV_MISSION_DENIED)
+        if self._params_table["SYSID_ENFORCE"] and route.writes(msg):
+            text = (
+                f"{name} from system {src[0]} refused: SYSID_ENFORCE accepts "
+                f"SYSID_MYGCS ({mygcs}) only"
+            )
+            return Refusal(name, "sysid", text, mav.MAV_MISSION_DENIED)
+        return None
 
     # Output.
 
@@ -166,12 +295,9 @@ class GcsServer:
         snapshot = self._vehicle.snapshot()
         self._note_state(snapshot, now)
         out = self._telemetry.due(now, snapshot)
-        retry = self._mission.tick(now)
-        if retry is not None:
-            link, reply = retry
-            out[link].extend(reply.messages)
-            if reply.reason is not None:
-                out[link].extend(self._text(reply.severity, reply.reason))
+        for link, reply in self._mission.tick(now):
+            out.setdefault(link, []).extend(reply.messages)
+            out[link].extend(self._reason(reply))
         for name, origin in self._changed_params:
             value = self._params.value_message(name)
             for link, messages in out.items():
@@ -183,62 +309,155 @@ class GcsServer:
         self._broadcast.clear()
         return out
 
-    # Handlers that need more than one protocol object.
+    # Handlers, each on a checked value.
 
-    def _param_list(self, _link: int, _msg: Incoming, _now: float) -> Reply:
-        return Reply(list(self._params.request_list()))
-
-    def _mission_item(self, link: int, msg: Incoming, now: float) -> Reply:
-        if msg.current == _GUIDED_ITEM and not self._mission.uploading:
-            return self._commands.on_guided_item(msg)
-        return self._mission.on_item(link, msg, now)
-
-    def _mission_request_list(self, _link: int, msg: Incoming, _now: float) -> Reply:
-        return self._mission.on_request_list(msg, self._vehicle.snapshot())
-
-    def _mission_request(self, _link: int, msg: Incoming, _now: float) -> Reply:
-        return self._mission.on_request(msg, self._vehicle.snapshot())
-
-    def _mission_set_current(self, _link: int, msg: Incoming, _now: float) -> Reply:
-        reason = self._vehicle.set_mission_current(msg.seq)
-        # ArduPilot answers with MISSION_CURRENT, so the GCS sees what is current now.
-        answer = self._telemetry.build(mav.MAVLINK_MSG_ID_MISSION_CURRENT, self._vehicle.snapshot())
-        return Reply([] if answer is None else [answer], reason)
-
-    def _command_long(self, link: int, msg: Incoming, now: float) -> Reply:
-        return self._commands.handle(link, Command.from_long(msg), self._vehicle.snapshot(), now)
-
-    def _command_int(self, link: int, msg: Incoming, now: float) -> Reply:
-        return self._commands.handle(link, Command.from_int(msg), self._vehicle.snapshot(), now)
-
-    def _manual_control(self, _link: int, msg: Incoming, _now: float) -> Reply:
-        if msg.target not in (0, self.sysid):
-            return Reply()
-        self._commands.on_manual_control(msg)
+    def _heartbeat(self, link: int, beat: Heartbeat, now: float) -> Reply:
+        # ArduPilot's rule: a heartbeat of SYSID_MYGCS, whatever its MAV_TYPE, keeps the
+        # ground-station failsafe quiet; anybody else's does not.
+        if beat.src[0] == int(self._params_table["SYSID_MYGCS"]):
+            self._gcs_seen(link, now)
         return Reply()
 
-    def _timesync(self, _link: int, msg: Incoming, now: float) -> Reply:
-        if msg.tc1 != 0:
-            return Reply()  # an answer to somebody's request, not a request
-        return Reply([mav.MAVLink_timesync_message(tc1=round(now * 1e9), ts1=msg.ts1)])
+    def _gcs_seen(self, link: int, now: float) -> None:
+        self._gcs_heartbeat[link] = now
+        self._vehicle.note_gcs_heartbeat(now)
 
-    def _request_data_stream(self, link: int, msg: Incoming, now: float) -> Reply:
+    def _param_list(self, _link: int, _request: object, _now: float) -> Reply:
+        return Reply(list(self._params.request_list()))
+
+    def _param_read(self, _link: int, read: ParamRequestRead, _now: float) -> Reply:
+        return self._params.request_read(read)
+
+    def _param_set(self, _link: int, request: ParamSet, _now: float) -> Reply:
+        return self._params.set(request)
+
+    def _running(self) -> bool:
+        return self._vehicle.snapshot().custom_mode == AUTO
+
+    def _mission_count(self, link: int, count: MissionCount, now: float) -> Reply:
+        return self._mission.on_count(link, count, now, self._running())
+
+    def _mission_item(self, link: int, item: MissionItemIn | GuidedTarget, now: float) -> Reply:
+        if isinstance(item, GuidedTarget):
+            return self._commands.on_guided_item(item)
+        return self._mission.on_item(link, item, now)
+
+    def _request_list(self, _link: int, request: MissionRequestList, _now: float) -> Reply:
+        return self._mission.on_request_list(request, self._vehicle.snapshot())
+
+    def _request_item(self, _link: int, request: MissionRequest, _now: float) -> Reply:
+        return self._mission.on_request(request, self._vehicle.snapshot())
+
+    def _mission_ack(self, link: int, ack: MissionAck, _now: float) -> Reply:
+        return self._mission.on_gcs_ack(link, ack)
+
+    def _clear_all(self, link: int, clear: MissionClearAll, _now: float) -> Reply:
+        return self._mission.on_clear_all(link, clear, self._running())
+
+    def _mission_set_current(self, _link: int, request: MissionSetCurrent, _now: float) -> Reply:
+        reason = self._vehicle.set_mission_current(request.seq)
+        return Reply(self._mission_current_answer(), reason)
+
+    def _mission_current_answer(self) -> list[Message]:
+        # ArduPilot answers with MISSION_CURRENT, so the GCS sees what is current now.
+        answer = self._telemetry.build(mav.MAVLINK_MSG_ID_MISSION_CURRENT, self._vehicle.snapshot())
+        return [] if answer is None else [answer]
+
+    def _command(self, link: int, cmd: Command, now: float) -> Reply:
+        return self._commands.handle(link, cmd, self._vehicle.snapshot(), now)
+
+    def _set_mode(self, _link: int, request: SetMode, _now: float) -> Reply:
+        return self._commands.on_set_mode(request)
+
+    def _position_target(self, _link: int, target: PositionTarget, _now: float) -> Reply:
+        return self._commands.on_set_position_target(target)
+
+    def _manual_control(self, link: int, stick: ManualControl, now: float) -> Reply:
+        if stick.target not in (0, self.sysid):
+            return Reply()
+        self._commands.on_manual_control(stick)
+        # As ArduPilot: the ground station's stick counts as its heartbeat.
+        self._gcs_seen(link, now)
+        return Reply()
+
+    def _timesync(self, _link: int, sync: Timesync, now: float) -> Reply:
+        if sync.tc1 != 0:
+            return Reply()  # an answer to somebody's request, not a request
+        return Reply([mav.MAVLink_timesync_message(tc1=round(now * 1e9), ts1=sync.ts1)])
+
+    def _request_data_stream(self, link: int, request: DataStreamRequest, now: float) -> Reply:
         # A stream with no messages here is not an error: MAVProxy asks for every stream.
         self._telemetry.schedule(link).set_stream_rate(
-            msg.req_stream_id, msg.req_message_rate, bool(msg.start_stop), now
+            request.stream_id, request.rate_hz, request.start, now
         )
         return Reply()
 
-    def _ftp(self, _link: int, msg: Incoming, _now: float) -> Reply:
-        try:
-            return Reply([ftp.reply(msg)])
-        except ValueError as err:
-            return Reply(reason=f"MAVFTP request refused: {err}")
+    def _ftp(self, _link: int, request: FtpRequest, _now: float) -> Reply:
+        return Reply([ftp.reply(request.payload, request.src)])
+
+    # Answers to refusals.
+
+    def _refused(self, refusal: Refusal) -> list[Message]:
+        """Count a refusal; the first of its kind is also said (STATUSTEXT and log line)."""
+        reasons = self._refusals.setdefault(refusal.message, {})
+        reasons[refusal.reason] = reasons.get(refusal.reason, 0) + 1
+        return self._once(f"{refusal.message}:{refusal.reason}", SAY_SEVERITY, refusal.text)
+
+    def _reason(self, reply: Reply) -> list[Message]:
+        if reply.reason is None:
+            return []
+        if reply.once is not None:
+            return self._once(reply.once, reply.severity, reply.reason)
+        return self._text(reply.severity, reply.reason)
+
+    def _once(self, key: str, severity: int, text: str) -> list[Message]:
+        if key in self._said:
+            return []
+        self._said.add(key)
+        self._notes.append(text)
+        return self._text(severity, text)
+
+    def _param_nak(self, _link: int, msg: Incoming, _refusal: Refusal) -> list[Message]:
+        name = msg.param_id
+        if not isinstance(name, str | bytes):
+            return []
+        return self._params.echo(char_field(name))
+
+    def _mission_nak(self, link: int, msg: Incoming, refusal: Refusal) -> list[Message]:
+        src = sender(msg)
+        if msg.get_msgId() in (
+            mav.MAVLINK_MSG_ID_MISSION_ITEM_INT,
+            mav.MAVLINK_MSG_ID_MISSION_ITEM,
+        ):
+            return self._mission.on_refused_item(link, src, refusal).messages
+        mission_type = getattr(msg, "mission_type", 0)
+        if not (isinstance(mission_type, int) and 0 <= mission_type <= 255):
+            mission_type = 0
+        return [
+            mav.MAVLink_mission_ack_message(src[0], src[1], refusal.mission_error, mission_type)
+        ]
+
+    def _command_nak(self, _link: int, msg: Incoming, _refusal: Refusal) -> list[Message]:
+        command = msg.command
+        if not (isinstance(command, int) and 0 <= command <= 0xFFFF):
+            return []
+        cmd = Command(command, (0.0, 0.0, 0.0, 0.0), None, None, 0.0, sender(msg))
+        return CommandHandler.ack(cmd, mav.MAV_RESULT_DENIED).messages
+
+    def _set_mode_nak(self, _link: int, msg: Incoming, _refusal: Refusal) -> list[Message]:
+        return CommandHandler.ack(set_mode_command(sender(msg)), mav.MAV_RESULT_DENIED).messages
+
+    def _set_current_nak(self, _link: int, _msg: Incoming, _refusal: Refusal) -> list[Message]:
+        return self._mission_current_answer()
 
     # Bookkeeping.
 
-    def _on_param_change(self, name: str, _value: float) -> None:
+    def _on_param_change(self, name: str, value: float) -> None:
         self._changed_params.append((name, self._handling_link))
+        if name == "SYSID_THISMAV":
+            # Who we are on the wire: addressing, echo detection, AUTOPILOT_VERSION.
+            self.sysid = int(value)
+            self._commands.sysid = self.sysid
 
     def _note_state(self, snapshot: VehicleSnapshot, now: float) -> None:
         """Heartbeat at once on every link after a mode, arming or status change;
@@ -256,3 +475,7 @@ class GcsServer:
     def _text(self, severity: int, text: str) -> list[mav.MAVLink_statustext_message]:
         self._chunk_id = self._chunk_id % 65535 + 1
         return statustext(severity, text, self._chunk_id)
+
+
+def _writes_command(msg: Incoming) -> bool:
+    return getattr(msg, "command", None) not in READ_ONLY_COMMANDS

@@ -60,9 +60,15 @@ _SLACK_S = 1e-6
 
 
 class StreamSchedule:
-    """The telemetry timetable of one link. Intervals in seconds; None = disabled."""
+    """The telemetry timetable of one link. Intervals in seconds; None = disabled.
 
-    def __init__(self, start: float) -> None:
+    `fastest_s` is the shortest interval that is delivered: the period at which
+    the shell ticks the server. A faster rate asked for is kept at that, and the
+    setters return what is kept, so an acknowledgement says what is delivered.
+    """
+
+    def __init__(self, start: float, fastest_s: float = 0.0) -> None:
+        self._fastest_s = fastest_s
         self._interval: dict[int, float | None] = {
             msg_id: 1.0 / hz for msg_id, hz in DEFAULT_RATES_HZ.items()
         }
@@ -77,20 +83,26 @@ class StreamSchedule:
     def interval_s(self, msg_id: int) -> float | None:
         return self._interval[msg_id]
 
-    def set_interval_us(self, msg_id: int, interval_us: float, now: float) -> str | None:
-        """SET_MESSAGE_INTERVAL semantics: -1 disables, 0 restores the default."""
-        if msg_id not in self._interval:
-            return f"message {msg_id} is not streamed"
+    @property
+    def fastest_s(self) -> float:
+        return self._fastest_s
+
+    def set_interval_us(self, msg_id: int, interval_us: float, now: float) -> float | None:
+        """SET_MESSAGE_INTERVAL semantics: -1 disables, 0 restores the default.
+
+        Returns the interval kept, in seconds (None: disabled); the caller checked
+        that the message is streamed and that the interval is -1, 0 or positive.
+        """
+        if msg_id not in self._interval or not (interval_us in (-1, 0) or interval_us > 0):
+            raise ValueError(f"message {msg_id}, interval {interval_us} us: not checked")
         self._next_due = None
         if interval_us == -1:
             self._interval[msg_id] = None
         elif interval_us == 0:
             self._set(msg_id, 1.0 / DEFAULT_RATES_HZ[msg_id], now)
-        elif interval_us > 0:
-            self._set(msg_id, interval_us * 1e-6, now)
         else:
-            return f"interval {interval_us:g} us is not -1, 0 or positive"
-        return None
+            self._set(msg_id, interval_us * 1e-6, now)
+        return self._interval[msg_id]
 
     def set_stream_rate(self, stream_id: int, rate_hz: int, start: bool, now: float) -> str | None:
         """REQUEST_DATA_STREAM: start at a rate, or stop; a start at rate 0 changes nothing."""
@@ -136,6 +148,7 @@ class StreamSchedule:
 
     def _set(self, msg_id: int, interval: float, now: float) -> None:
         self._next_due = None
+        interval = max(interval, self._fastest_s)
         was = self._interval[msg_id]
         self._interval[msg_id] = interval
         if was is None or self._next[msg_id] > now + interval:
@@ -145,13 +158,14 @@ class StreamSchedule:
 class Telemetry:
     """Per-link schedules plus message building with a monotonic time_boot_ms."""
 
-    def __init__(self) -> None:
+    def __init__(self, fastest_s: float = 0.0) -> None:
         self._schedules: dict[int, StreamSchedule] = {}
         self._boot_ms = 0
+        self._fastest_s = fastest_s
 
     def add_link(self, link: int, now: float) -> None:
         if link not in self._schedules:
-            self._schedules[link] = StreamSchedule(now)
+            self._schedules[link] = StreamSchedule(now, self._fastest_s)
 
     @property
     def links(self) -> list[int]:

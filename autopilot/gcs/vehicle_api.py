@@ -137,4 +137,10 @@ class VehicleApi(Protocol):
         """Asked only when disarmed; the vehicle decides what a reboot means."""
         ...
 
+    def note_gcs_heartbeat(self, now: float) -> None:
+        """The ground station (SYSID_MYGCS) was heard at `now` (the server's seconds):
+        the ground-station failsafe counts from here. The server decides which
+        messages count, so the shell never does."""
+        ...
+
     def snapshot(self) -> VehicleSnapshot: ...

@@ -15,12 +15,15 @@ _MAX_CHUNKS = 256  # chunk_seq is a uint8
 class Reply:
     """What a handler sends back on the link a request came in on.
 
-    `reason`, when set, goes out after the messages as a STATUSTEXT of `severity`.
+    `reason`, when set, goes out after the messages as a STATUSTEXT of `severity`;
+    with `once` set, only the first time a reply with that key is sent (a
+    notice that would repeat on every request, e.g. a rate capped).
     """
 
     messages: list[mav.MAVLink_message] = field(default_factory=list)
     reason: str | None = None
     severity: int = mav.MAV_SEVERITY_WARNING
+    once: str | None = None
 
 
 def addressed_to_us(msg: mav.MAVLink_message, sysid: int) -> bool:

@@ -5,6 +5,11 @@ item 1. DO_ items act when the walk passes them (DO_CHANGE_SPEED sets the
 speed of the legs that follow; DO_JUMP jumps back `param2` times, -1 for ever)
 and NAV_ items become the current target. Positions are converted once to the
 local NED frame.
+
+The items must have passed `check_item` and `check_mission` (the GCS edge
+refuses any that do not): a DO_JUMP's target and repeat count are then whole
+numbers in range and `int()` of them cannot fail. A runner handed anything else
+is a bug and raises at once, not at the jump, mid-mission.
 """
 
 from __future__ import annotations
@@ -28,6 +33,8 @@ from autopilot.mission_items import (
     NAV_RETURN_TO_LAUNCH,
     NAV_WAYPOINT,
     MissionItem,
+    check_item,
+    check_mission,
 )
 from drivers.geo import LocalFrame
 
@@ -54,6 +61,9 @@ class MissionRunner:
     def __init__(self, items: Sequence[MissionItem], frame: LocalFrame) -> None:
         if not items:
             raise ValueError("a mission needs at least item 0 (home)")
+        problem = check_mission(items) or next(filter(None, map(check_item, items)), None)
+        if problem is not None:
+            raise ValueError(f"an unchecked mission reached guidance: {problem.text}")
         self.items = tuple(items)
         self._ned = [frame.to_ned(it.lat_deg, it.lon_deg)[:2] for it in self.items]
         self.home_ne: tuple[float, float] = self._ned[0]
