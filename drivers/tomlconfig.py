@@ -55,6 +55,11 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 text (byte {exc.start}): is it a TOML file?") from None
+    except RecursionError:
+        # tomllib parses nested arrays and tables by recursion: thousands of '[' exhaust it.
+        raise ConfigError(f"{p}: invalid TOML: nested too deeply") from None
 
 
 def from_dict(cls: type[T], data: dict[str, Any], where: str = "") -> T:

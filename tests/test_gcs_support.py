@@ -173,9 +173,11 @@ def gcs_heartbeat() -> mav.MAVLink_heartbeat_message:
     )
 
 
-def make_server(vehicle: FakeVehicle | None = None, **kwargs: Any) -> tuple[GcsServer, FakeVehicle]:
+def make_server(
+    vehicle: FakeVehicle | None = None, params: Params | None = None, **kwargs: Any
+) -> tuple[GcsServer, FakeVehicle]:
     vehicle = FakeVehicle() if vehicle is None else vehicle
-    return GcsServer(vehicle, Params(), **kwargs), vehicle
+    return GcsServer(vehicle, Params() if params is None else params, **kwargs), vehicle
 
 
 def of_type(messages: list[mav.MAVLink_message], name: str) -> list[Any]:

@@ -138,25 +138,30 @@ def _item(msg: Any, integer_xy: bool) -> MissionItemIn | GuidedTarget:
     _targets(msg)
     kind = mission_type(msg)
     seq = uint(msg, "seq", 16, mission_error=MISSION_INVALID_SEQUENCE)
-    frame = uint(msg, "frame", 8, mission_error=MISSION_UNSUPPORTED_FRAME)
-    command = uint(msg, "command", 16, mission_error=MISSION_UNSUPPORTED)
-    current = uint(msg, "current", 8)
+    refused = f"mission refused: item {seq}"
+    frame = uint(msg, "frame", 8, mission_error=MISSION_UNSUPPORTED_FRAME, prefix=refused)
+    command = uint(msg, "command", 16, mission_error=MISSION_UNSUPPORTED, prefix=refused)
+    current = uint(msg, "current", 8, prefix=refused)
     if current > GUIDED_ITEM:
-        raise Bad("current", "value", f"current {current} is not 0, 1 or 2")
-    autocontinue = uint(msg, "autocontinue", 8)
+        raise Bad("current", "value", f"current {current} is not 0, 1 or 2", prefix=refused)
+    autocontinue = uint(msg, "autocontinue", 8, prefix=refused)
     if autocontinue > 1:
-        raise Bad("autocontinue", "value", f"autocontinue {autocontinue} is not 0 or 1")
+        text = f"autocontinue {autocontinue} is not 0 or 1"
+        raise Bad("autocontinue", "value", text, prefix=refused)
     p1, p2, p3, p4 = (
         real(
             getattr(msg, f"param{i}", None),
             f"param{i}",
             nan=True,
             mission_error=MISSION_INVALID_PARAM1 + i - 1,
+            prefix=refused,
         )
         for i in range(1, 5)
     )
-    x, y = _xy(msg, frame, integer_xy)
-    z = real(getattr(msg, "z", None), "z", nan=True, mission_error=MISSION_INVALID_PARAM7)
+    x, y = _xy(msg, frame, integer_xy, refused)
+    z = real(
+        getattr(msg, "z", None), "z", nan=True, mission_error=MISSION_INVALID_PARAM7, prefix=refused
+    )
     if current == GUIDED_ITEM:
         return _guided(msg, command, frame, x, y, kind)
     if kind != MISSION_TYPE_MISSION:
@@ -164,28 +169,27 @@ def _item(msg: Any, integer_xy: bool) -> MissionItemIn | GuidedTarget:
     item = MissionItem(seq, command, frame, p1, p2, p3, p4, x, y, z, bool(autocontinue))
     problem = check_item(item)
     if problem is not None:
+        field = problem.field
         raise Bad(
-            problem.field,
-            _kind(item, problem.field),
-            problem.text,
-            mission_error=problem.error,
+            field, _kind(item, field), problem.text, mission_error=problem.error,
             prefix="mission refused",
-        )
+        )  # fmt: skip
     return MissionItemIn(sender(msg), item, kind)
 
 
-def _xy(msg: Any, frame: int, integer_xy: bool) -> tuple[float, float]:
+def _xy(msg: Any, frame: int, integer_xy: bool, refused: str) -> tuple[float, float]:
     """x/y as MissionItem keeps them: degrees in a global frame, else as sent."""
+    x_error, y_error = MISSION_INVALID_PARAM5_X, MISSION_INVALID_PARAM6_Y
     if integer_xy:
-        x = sint(msg, "x", 32, mission_error=MISSION_INVALID_PARAM5_X)
-        y = sint(msg, "y", 32, mission_error=MISSION_INVALID_PARAM6_Y)
+        x = sint(msg, "x", 32, mission_error=x_error, prefix=refused)
+        y = sint(msg, "y", 32, mission_error=y_error, prefix=refused)
         if frame in GLOBAL_FRAMES:
             return x / _DEG_E7, y / _DEG_E7
         return float(x), float(y)
     # Legacy float x/y: check_item judges NaN and range for the command.
     return (
-        real(getattr(msg, "x", None), "x", nan=True, mission_error=MISSION_INVALID_PARAM5_X),
-        real(getattr(msg, "y", None), "y", nan=True, mission_error=MISSION_INVALID_PARAM6_Y),
+        real(getattr(msg, "x", None), "x", nan=True, mission_error=x_error, prefix=refused),
+        real(getattr(msg, "y", None), "y", nan=True, mission_error=y_error, prefix=refused),
     )
 
 

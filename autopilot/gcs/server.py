@@ -248,7 +248,9 @@ class GcsServer:
             self._handling_link = None
         out.extend(reply.messages)
         out.extend(self._reason(reply))
-        self._note_state(self._vehicle.snapshot(), now)
+        if route.writes(msg):
+            # A read changes nothing to announce, and a snapshot is the dearest part.
+            self._note_state(self._vehicle.snapshot(), now)
         return out
 
     def _refusal_for_sender(

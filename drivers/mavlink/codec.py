@@ -43,6 +43,9 @@ UNKNOWN_ID = "unknown_id"
 TRUNCATED = "truncated"
 BAD_FLAGS = "incompat_flags"
 BAD_SIGNATURE = "signature"
+# A packet with the signed flag on a link that holds no key: nothing can verify it, and a
+# zero or forged signature must not pass as "signed" (MAVLink signing, issue 12, adds keys).
+SIGNED_UNVERIFIED = "signed_without_key"
 MAVLINK1 = "mavlink1"  # a MAVLink 1 packet: this project speaks MAVLink 2 only
 
 
@@ -153,12 +156,18 @@ class Parser:
     `feed` returns pymavlink message objects (with header, buffer and CRC set as
     pymavlink's own decoder sets them); `feed_raw` stops before building the
     object, for hot paths that unpack the payload themselves.
+
+    Signatures are judged in one place, here: with a key (`mav.signing.secret_key`)
+    a packet must carry a valid signature; without one, a packet that claims to be
+    signed is refused (SIGNED_UNVERIFIED), because its signature cannot be checked.
+    `unverified_signed=True` keeps them, for reading logs recorded elsewhere.
     """
 
-    def __init__(self, *, stream: bool = False) -> None:
+    def __init__(self, *, stream: bool = False, unverified_signed: bool = False) -> None:
         self.mav = dialect.MAVLink(None)  # holds the signing state when a link signs
         self.stats = ParseStats()
         self._stream = stream
+        self._unverified_signed = unverified_signed
         self._tail = b""
 
     def feed(self, data: bytes) -> list[MAVLinkMessage]:
@@ -221,8 +230,13 @@ class Parser:
                 i = end
                 continue
             buf = data[i:end]
-            if checks_signature and not self._signature_ok(buf):
-                stats.count(BAD_SIGNATURE, f"bad or missing signature on a {spec.name} packet")
+            if checks_signature:
+                if not self._signature_ok(buf):
+                    stats.count(BAD_SIGNATURE, f"bad or missing signature on a {spec.name} packet")
+                    i = end
+                    continue
+            elif signed and not self._unverified_signed:
+                stats.count(SIGNED_UNVERIFIED, f"a signed {spec.name} packet, no key to check it")
                 i = end
                 continue
             payload = data[i + _HEADER_LEN : crc_end]
