@@ -85,7 +85,10 @@ class Failsafes:
             )
         elif not gcs_lost and self.active["gcs"]:
             self.active["gcs"] = False
-            out.append("Failsafe cleared: GCS heartbeat back")
+            disabled = p["FS_GCS_ENABLE"] == FS_GCS_DISABLED
+            out.append(
+                f"Failsafe cleared: {'FS_GCS_ENABLE 0' if disabled else 'GCS heartbeat back'}"
+            )
 
         gps_cause = self._gps_cause(sensors, time_usec)
         if gps_cause is not None and not self.active["gps"]:
