@@ -76,7 +76,10 @@ class Autopilot:
         )
         self.runner.on_tick.append(self._on_tick)
         self.sysid = int(params["SYSID_THISMAV"])
-        self.gcs = GcsServer(self.vehicle, params, sysid=self.sysid)
+        # The ground stations are ticked after every simulator frame (30 ms) or, on hardware,
+        # every control tick: no stream can go faster than that.
+        period = 0.03 if any(s.kind == "hil" for s in config.sensors) else params["CTRL_TS"]
+        self.gcs = GcsServer(self.vehicle, params, sysid=self.sysid, telemetry_period_s=period)
         self.encoders = [Encoder(self.sysid, COMPID_AUTOPILOT) for _ in range(2)]
         self.gcs_encoder, self.sim_encoder = self.encoders
         stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -225,6 +228,7 @@ class Autopilot:
             "rejected_samples": rejected,
             "runner_refusals": dict(stats.refused),
             "estimator_counters": dict(self.vehicle.estimator.counters),
+            "gcs_refusals": self.gcs.refusals,
             "bad_packets": {
                 **{link.name: link.bad_packets for link in self.gcs_links},
                 **({"sim": dict(hil.parser.stats.bad)} if hil is not None else {}),
@@ -339,12 +343,14 @@ class Autopilot:
                 return
             messages, _peer = received
             now = self._now_s()
+            replies = []
             for msg in messages:
-                if msg.get_msgId() == 0 and getattr(msg, "type", None) == 6:  # a GCS heartbeat
-                    self.vehicle.failsafes.note_gcs_heartbeat(self.clock.now_usec())
-                replies = self.gcs.on_message(index, msg, now)
-                if replies:
-                    link.send_all(replies)
+                # The server decides whose heartbeats keep the ground-station failsafe quiet.
+                replies += self.gcs.on_message(index, msg, now)
+            if replies:
+                link.send_all(replies)  # one datagram for a datagram's worth of answers
+            for note in self.gcs.take_notes():
+                print(f"python -m autopilot: {note}", file=sys.stderr, flush=True)
             if self.vehicle.take_changed():
                 # Mode or arming changed by this request: the heartbeat goes out now,
                 # even while the simulator holds still.
