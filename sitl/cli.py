@@ -186,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="MAVLink system id of the simulator's packets (default 1)",
     )
     add_can_arguments(p)
+    _add_as_fc_flags(p)
     return p
 
 
@@ -237,6 +238,18 @@ def can_options(args: argparse.Namespace, config: Any) -> SimCanOptions | None:
     )
 
 
+def _add_as_fc_flags(p: argparse.ArgumentParser) -> None:
+    """`--as-fc`: the simulator plays an ArduPilot Rover flight controller (sitl/fc.py)."""
+    fc = p.add_argument_group("as a flight controller (real time only)")
+    fc.add_argument("--as-fc", action="store_true",
+                    help="behave as an ArduPilot Rover flight controller on --connect (pty:PATH "
+                         "makes a pseudo-terminal and links PATH to it; or tcpin:/udpout:/udpin:) "
+                         "instead of speaking HIL")  # fmt: skip
+    fc.add_argument("--fc-param", metavar="NAME=VALUE", action="append", default=[],
+                    help="--as-fc: set one of the flight controller's parameters at boot, e.g. "
+                         "--fc-param SYSID_MYGCS=250 (repeatable)")  # fmt: skip
+
+
 def main(argv: Sequence[str] | None = None, out: TextIO | None = None) -> int:
     out = out if out is not None else sys.stdout
     try:
@@ -267,7 +280,18 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
         raise UsageError(f"--seed: must be >= 0, got {args.seed}")
     if not 0 < args.sysid < 256:
         raise UsageError(f"--sysid: must be 1..255, got {args.sysid}")
-    url = parse_url(args.connect, supported=("udpin", "udpout"))  # HIL frames are datagrams
+    if args.as_fc:
+        if args.lockstep or (args.speedup is not None and args.speedup != 1.0) or args.pause_at:
+            raise UsageError("--as-fc: a flight controller runs in real time only "
+                             "(no --lockstep, --speedup or --pause-at)")  # fmt: skip
+        if args.actuators != "hil":
+            raise UsageError("--as-fc: the jets are on the flight controller's outputs, "
+                             "not --actuators dronecan")  # fmt: skip
+    elif args.fc_param:
+        raise UsageError("--fc-param: needs --as-fc")
+    # HIL frames are datagrams; a flight controller's link may be any link.
+    url = parse_url(args.connect) if args.as_fc else parse_url(
+        args.connect, supported=("udpin", "udpout"))
     config = load_boat_config(args.config)
     bus_options = can_options(args, config)
     scenario = load_scenario(args.scenario) if args.scenario else None
@@ -302,6 +326,8 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
                 raise UsageError(f"--truth {args.truth}: {exc.strerror}") from None
             truth = files.enter_context(TruthCsv(truth_file))
 
+        if args.as_fc:
+            return await _run_as_fc(args, world, duration or None, truth, out)
         actuators = SimCanActuators.open(bus_options) if bus_options else None
         if actuators is not None:
             files.callback(actuators.close)
@@ -325,6 +351,44 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
                 for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
                     loop.remove_signal_handler(sig)
                 print(link.stats.summary(), file=out, flush=True)
+    return 0
+
+
+async def _run_as_fc(
+    args: argparse.Namespace, world: World, duration: float | None, truth: TruthCsv | None,
+    out: TextIO,
+) -> int:
+    from drivers.links import open_link
+    from sitl.fc import FlightController
+
+    params: dict[str, float] = {}
+    for text in args.fc_param:
+        name, sep, value = text.partition("=")
+        try:
+            params[name.strip().upper()] = float(value)
+        except ValueError:
+            raise UsageError(f"--fc-param {text!r}: expected NAME=VALUE (a number)") from None
+        if not sep or not math.isfinite(params[name.strip().upper()]):
+            raise UsageError(f"--fc-param {text!r}: expected NAME=VALUE (a finite number)")
+    async with await open_link(args.connect) as link:
+        fc = FlightController(
+            world, link, sysid=args.sysid, params=params, duration_s=duration,
+            on_step=truth.record if truth else None,
+            after_step=truth.write_pending if truth else None,
+        )  # fmt: skip
+        unknown = sorted(set(params) - set(fc.params))
+        if unknown:
+            raise UsageError(f"--fc-param {unknown[0]}: no such flight-controller parameter")
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, fc.stop)
+        print(f"sitl --as-fc: a flight controller on {link.url}", file=sys.stderr, flush=True)
+        try:
+            await fc.run()
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
+            print(fc.stats.summary(), file=out, flush=True)
     return 0
 
 

@@ -105,6 +105,7 @@ class FcConnection:
         self.legacy_streams = False  # the FC refused SET_MESSAGE_INTERVAL (or never acked it)
         self._interval_acks = 0
         self._interval_asks = 0
+        self._first_ask_at: float | None = None
         self._users = 0
         self._closed = asyncio.Event()
         self._reading = False
@@ -215,7 +216,9 @@ class FcConnection:
         if not self.fc_sysid:
             return  # nobody to ask yet: the flight controller's heartbeat names it
         window = self.settings.request_timeout_s
-        if self._interval_asks and not self._interval_acks and not self.legacy_streams:
+        first_ask = self._first_ask_at
+        unacked = first_ask is not None and time.monotonic() - first_ask >= window
+        if unacked and not self._interval_acks and not self.legacy_streams:
             self.legacy_streams = True
             self._say("SET_MESSAGE_INTERVAL not acknowledged: asking with REQUEST_DATA_STREAM too")
         for want in self.wants.values():
@@ -238,6 +241,8 @@ class FcConnection:
 
     def _ask(self, want: StreamWant) -> None:
         self._interval_asks += 1
+        if self._first_ask_at is None:
+            self._first_ask_at = time.monotonic()
         self.command_long(MAV_CMD_SET_MESSAGE_INTERVAL, want.msgid, round(1e6 / want.hz))
         if self.legacy_streams and want.message in STREAM_OF_MESSAGE:
             self.send(mav.MAVLink_request_data_stream_message(
