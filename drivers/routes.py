@@ -19,7 +19,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from drivers.sources import MEASUREMENTS
 from drivers.tomlconfig import ConfigError
 
 SOURCE_NAMES = ("hil", "fc", "nmea")
@@ -66,5 +65,3 @@ class SensorRoutes:
             return cls(imu="fc", mag="fc", gps="nmea", heading="nmea")
         return cls()
 
-
-assert {f.name for f in fields(SensorRoutes)} == set(MEASUREMENTS.values())

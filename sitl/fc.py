@@ -462,7 +462,7 @@ class FlightController:
         """As a real one reboots: silent a moment, then its time starts again, all forgotten."""
         self.stats.reboots += 1
         self._silent_until = now_s + REBOOT_SILENCE_S
-        self._boot_at_usec = self.world.time_usec + round(REBOOT_SILENCE_S * 1e6) - BOOT_USEC
+        self._boot_at_usec = self.world.time_usec  # its time since boot starts again now
         self.streams.clear()
         self.state.overrides.clear()
         self.state.set_pulses.clear()

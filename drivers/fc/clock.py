@@ -16,8 +16,12 @@ sees them at `fc_usec + offset`, with the offset estimated two ways:
 Either way a mapped time is never later than its receipt (a sample cannot be
 stamped after it arrived), and `drivers.timebase.SourceClock` polices the
 flight controller's own time: a step past `jump_usec` is refused until it is
-confirmed, then adopted and said (a reboot: its time went back). After a
-re-base both estimates start again from the new time.
+confirmed, then adopted and said. A reboot is also seen sooner, and however
+short the uptime was: one message's time going back by more than
+`REBOOT_BACK_USEC` against that message's previous time (a time since boot
+never goes back otherwise) starts the mapping afresh at the vehicle's present,
+and says so. After either, both estimates start again from the new time, so
+answers from before and after a reboot are never mixed.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from drivers.timebase import SourceClock
 
 WINDOW_S = 10.0
 MAX_RTT_USEC = 50_000
+REBOOT_BACK_USEC = 100_000
 
 
 @dataclass
@@ -44,9 +49,13 @@ class FcClock:
     _syncs: deque[tuple[int, int, int]] = field(default_factory=deque)  # (receipt, rtt, offset)
     _rebases_seen: int = 0
     _last_fc_usec: int | None = None
+    _last_by_stream: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.clock = SourceClock(
+        self.clock = self._new_clock()
+
+    def _new_clock(self) -> SourceClock:
+        return SourceClock(
             self.name, jump_usec=self.jump_usec, ahead_usec=self.jump_usec,
             behind_usec=self.jump_usec,
         )  # fmt: skip
@@ -73,8 +82,15 @@ class FcClock:
         best = min(syncs, key=lambda s: s[1])
         self.best_rtt_usec, self.timesync_offset_usec = best[1], best[2]
 
-    def map(self, fc_usec: int, now_usec: int) -> int | None:
-        """The vehicle time of a sample stamped `fc_usec` received at `now_usec`, or None."""
+    def map(self, fc_usec: int, now_usec: int, stream: str = "") -> int | None:
+        """The vehicle time of a sample stamped `fc_usec` received at `now_usec`, or None.
+
+        `stream` names the message the time came from, for the reboot check."""
+        if stream:
+            previous = self._last_by_stream.get(stream)
+            self._last_by_stream[stream] = fc_usec
+            if previous is not None and fc_usec < previous - REBOOT_BACK_USEC:
+                self._rebooted(previous, fc_usec)
         lags = self._lags
         lags.append((now_usec, now_usec - fc_usec))
         while lags[0][0] < now_usec - WINDOW_S * 1e6:
@@ -92,6 +108,20 @@ class FcClock:
             return None
         self._last_fc_usec = fc_usec
         return min(mapped, now_usec)
+
+    def _rebooted(self, previous: int, fc_usec: int) -> None:
+        self.reboots += 1
+        self.events.append(
+            f"{self.name}: the flight controller rebooted (its time since boot went from "
+            f"{previous / 1e6:.1f} s to {fc_usec / 1e6:.1f} s); following its new time from now"
+        )
+        self.clock = self._new_clock()
+        self._rebases_seen = 0
+        self._last_by_stream.clear()
+        self._lags.clear()
+        self._syncs.clear()
+        self.timesync_offset_usec = None
+        self.best_rtt_usec = None
 
     def _rebased(self, fc_usec: int, now_usec: int) -> None:
         self._rebases_seen = self.clock.rebases

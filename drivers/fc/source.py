@@ -138,7 +138,7 @@ class FcSource:
             return
         for sample in decoded.samples:
             # Untimed messages were dated by fc_now (the FC's time at receipt): mapped alike.
-            mapped = self.clock.map(sample.time_usec, now_usec)
+            mapped = self.clock.map(sample.time_usec, now_usec, name)
             if mapped is None:
                 self.report.refuse(
                     "time_refused", f"{self.name}: a {name} stamped {sample.time_usec} us was "
