@@ -43,7 +43,7 @@ def fixture() -> tuple[list[str], list[tuple[float, float, float, float]]]:
         t = f"1200{k:02d}"
         lines += [
             sentence(f"GPGGA,{t},{lat_text},N,{lon_text},E,1,09,0.80,12.5,M,35.0,M,,"),
-            sentence(f"GPGSA,A,3,01,02,03,04,05,06,07,08,09,,,,1.4,0.8,1.1"),
+            sentence("GPGSA,A,3,01,02,03,04,05,06,07,08,09,,,,1.4,0.8,1.1"),
             sentence(f"GPGST,{t},1.0,0.9,0.6,10.0,0.6,0.8,1.2"),
             sentence(f"GPRMC,{t},A,{lat_text},N,{lon_text},E,{knots:.1f},{track:.1f},160826,,"),
             sentence(f"GPVTG,{track:.1f},T,,M,{knots:.1f},N,{knots * 1.852:.1f},K,A"),
@@ -76,8 +76,8 @@ async def through_pty(
             assert gps.send(data[sent : sent + size])
             sent += len(data[sent : sent + size])
             # Flow control: the pty's buffer is small and a pty has no baud rate to pace it.
-            await until(lambda: source.link is not None and
-                        source.link.stats.received_bytes >= sent)  # fmt: skip
+            link, target = source.link, sent
+            await until(lambda: link.stats.received_bytes >= target)
         await until(lambda: source.decoder._tail == b"")
     finally:
         source.close()
@@ -168,6 +168,7 @@ def test_open_nmea_plays_a_file_paced_by_its_utc_times(tmp_path: Path):
         return source, sink
 
     source, sink = asyncio.run(asyncio.wait_for(scenario(), 10))
+    assert source.counters["gps"] == len(expected)
     fixes = sink.samples(GpsFix)
     assert len(fixes) == len(expected)
     spread_s = (fixes[-1].time_usec - fixes[0].time_usec) / 1e6
