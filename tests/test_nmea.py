@@ -76,8 +76,7 @@ async def through_pty(
             assert gps.send(data[sent : sent + size])
             sent += len(data[sent : sent + size])
             # Flow control: the pty's buffer is small and a pty has no baud rate to pace it.
-            link, target = source.link, sent
-            await until(lambda: link.stats.received_bytes >= target)
+            await until(lambda link=source.link, target=sent: link.stats.received_bytes >= target)
         await until(lambda: source.decoder._tail == b"")
     finally:
         source.close()
