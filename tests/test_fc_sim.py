@@ -52,7 +52,7 @@ def test_the_simulator_plays_a_flight_controller_over_a_pty(tmp_path: Path) -> N
     assert (driven["time_usec"][-1] - driven["time_usec"][0]) / 1e6 > 1.5
     assert driven["rpm"][-1] > 1000.0  # the motor at 0.6 spins the jet
     assert np.allclose(driven["bucket"], 0.0)
-    assert rows["nozzle_rad"][-1] == 0.0  # the companion closed: the safe value, nozzle centred
+    assert rows["nozzle_rad"][-1] == 0.0  # after the companion's last, safe value
 
 
 async def _companion(tty: Path) -> list[str]:
@@ -67,10 +67,17 @@ async def _companion(tty: Path) -> list[str]:
         while time.monotonic() - started < 2.0:
             servo.command(ActuatorCommand(sink.now_usec(), 0.6, 0.5, 0.0), True)
             await asyncio.sleep(0.03)
+        outputs: list[tuple[int, int]] = []
+        source.connection.listeners.append(lambda packets: outputs.extend(
+            (p.spec.unpack_args(p.payload)[2], p.spec.unpack_args(p.payload)[4])
+            for p in packets if p.spec.name == "SERVO_OUTPUT_RAW"))  # fmt: skip
+        tasks[1].cancel()
+        servo.close()  # the last thing sent: the safe value, which the outputs then read
+        await until(lambda: bool(outputs) and outputs[-1] == (1500, 1000), 5.0)
         return source.take_events()
     finally:
         for task in tasks:
             task.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
-        servo.close()  # the last thing sent: the safe value
+        servo.close()
         source.close()
