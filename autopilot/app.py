@@ -37,9 +37,11 @@ from autopilot.params import Params
 from autopilot.runner import ControlRunner, Tick
 from autopilot.tlog import TlogWriter
 from autopilot.vehicle import SEVERITY_WARNING, Vehicle
+from drivers.fc import FcConnection, FcSource, ServoSink
 from drivers.hil_link import HilSink, HilSource
 from drivers.links import Link, LinkError, UdpLink, open_link
 from drivers.mavlink import Encoder
+from drivers.nmea import open_nmea
 from drivers.sinks import ActuatorSink
 from drivers.sources import SampleBatch, SampleSource
 
@@ -91,6 +93,8 @@ class Autopilot:
         self.sources: list[SampleSource] = []
         self.sinks: list[ActuatorSink] = []
         self.hil: HilSource | None = None
+        self.fc: FcConnection | None = None  # shared by the fc source and the servo sink
+        self.fc_source: FcSource | None = None
         self._links: list[Link] = []
         self._said_waiting = False
         self._wall = MonotonicClock()
@@ -127,6 +131,8 @@ class Autopilot:
             )
         if links.actuators == "dronecan":
             self._open_dronecan()
+        if links.actuators == "servo":
+            await self._open_servo()
 
     def _open_dronecan(self) -> None:
         """The ESCs and servos on CAN, and the ESCs' status as a source.
@@ -154,9 +160,32 @@ class Autopilot:
         self._links.append(link)
         return link
 
+    async def _fc_connection(self) -> FcConnection:
+        """The one connection to the flight controller, opened by whichever needs it first."""
+        if self.fc is None:
+            link = await self._open_link(self.config.links.fc)
+            self.fc = FcConnection(link, self.config.fc, tap=self.tlog.write_all)
+        return self.fc
+
+    async def _open_servo(self) -> None:
+        sink = ServoSink(await self._fc_connection(), self.config.servo)
+        watched = self.fc_source or (self.sources[0] if self.sources else None)
+        if watched is not None:
+            sink.watch_source(lambda: time.monotonic() - watched.last_sample_wall)
+        self.sinks.append(sink)
+        self.runner.sinks.append(sink)
+
     async def _open_source(self, spec: SensorSpec) -> None:
-        if spec.kind != "hil":
-            raise LinkError(f"--sensors {spec.kind}: not available in this build")
+        if spec.kind == "fc":
+            self.fc_source = FcSource(await self._fc_connection())
+            self.sources.append(self.fc_source)
+            return
+        if spec.kind == "nmea":
+            nmea = await open_nmea(spec.url, self.config.nmea)
+            if nmea.link is not None:
+                self._links.append(nmea.link)
+            self.sources.append(nmea)
+            return
         links = self.config.links
         link = await self._open_link(links.sim)
         if not isinstance(link, UdpLink):
@@ -252,13 +281,19 @@ class Autopilot:
     # --- samples and ticks (the runner's host) --------------------------------------------------
 
     def now_usec(self) -> int:
-        return self.runner.now_usec()
+        """The vehicle clock, to stamp samples on: the simulator's time, or on hardware the
+        monotonic clock itself (the runner's catches up with it after each batch)."""
+        return self.runner.now_usec() if self.hil is not None else self._wall.now_usec()
 
     def deliver(self, batch: SampleBatch) -> None:
         if self.status.free_running and batch.clock_usec is not None:
             self.status.free_running = False
             self.vehicle.say(SEVERITY_WARNING, "Simulator back: following its time again")
         self.runner.deliver(batch)
+        if self.hil is None:
+            # Hardware: the clock is the monotonic clock; the ticks due run right after the
+            # samples that arrived, so a command leaves as soon after its data as it can.
+            self.runner.advance_to(self._wall.now_usec())
 
     def after_delivery(self) -> None:
         """Work a source's peer need not wait for: it runs after the source has answered."""

@@ -18,14 +18,16 @@ from typing import Any
 from autopilot.estimation.config import EstimatorConfig
 from autopilot.params import PARAMETERS, ParamSpec
 from drivers.can.settings import DroneCanSettings
+from drivers.fc import FcSettings, ServoSettings
+from drivers.nmea import NmeaSettings
 from drivers.tomlconfig import ConfigError, bounded, from_dict, read_toml
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "autopilot.toml"
 # Every backend the command line and the config know, and those this build can fly.
 SENSOR_BACKENDS = ("hil", "fc", "nmea")
 ACTUATOR_BACKENDS = ("hil", "servo", "dronecan")
-AVAILABLE_SENSORS: tuple[str, ...] = ("hil",)
-AVAILABLE_ACTUATORS: tuple[str, ...] = ("hil", "dronecan")
+AVAILABLE_SENSORS: tuple[str, ...] = ("hil", "fc", "nmea")
+AVAILABLE_ACTUATORS: tuple[str, ...] = ("hil", "servo", "dronecan")
 ROUTE_SOURCES = (*SENSOR_BACKENDS, "dronecan")  # dronecan: the ESCs' status (rpm, esc)
 MEASUREMENT_NAMES = ("imu", "mag", "gps", "rpm", "heading", "pressure", "battery", "esc")
 
@@ -107,6 +109,9 @@ class AutopilotConfig:
     # measurement -> the one source kind that feeds it (e.g. gps = "nmea"); others: any.
     routes: Mapping[str, str] = field(default_factory=dict)
     dronecan: DroneCanSettings = field(default_factory=DroneCanSettings)  # [dronecan]
+    fc: FcSettings = field(default_factory=FcSettings)  # [fc]: the flight controller's link
+    servo: ServoSettings = field(default_factory=ServoSettings)  # [servo]: its PWM outputs
+    nmea: NmeaSettings = field(default_factory=NmeaSettings)  # [nmea]: an NMEA receiver
     source: str = "defaults"
 
     @property
@@ -174,6 +179,9 @@ def load_config(
         routes = _check_routes(data.get("routes", {}), "routes")
         can_table = dict(data.get("dronecan", {}))
         _dronecan(can_table, "dronecan.")
+        fc = from_dict(FcSettings, data.get("fc", {}), "fc")
+        servo = from_dict(ServoSettings, data.get("servo", {}), "servo")
+        nmea = from_dict(NmeaSettings, data.get("nmea", {}), "nmea")
         _check_backends(from_dict(LinkConfig, links_table, "links"), "links.")
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
@@ -196,17 +204,27 @@ def load_config(
     links = from_dict(LinkConfig, links_table, "links")
     if not links.gcs:
         raise ConfigError(f"{where}: links.gcs: at least one ground-station link is needed")
+    kinds = {spec.kind for spec in parse_sensors(links.sensors)}
+    if ("fc" in kinds or links.actuators == "servo") and not links.fc:
+        raise ConfigError("--fc: the flight controller's link is needed for --sensors fc and "
+                          "--actuators servo, e.g. --fc /dev/ttyACM0:115200")  # fmt: skip
+    if not routes and {"fc", "nmea"} <= kinds:
+        # A receiver added beside the flight controller is there for its fixes and heading.
+        routes = {"imu": "fc", "mag": "fc", "gps": "nmea", "heading": "nmea"}
     return AutopilotConfig(
         links=links,
         estimator=estimator,
         params=params,
         routes=routes,
         dronecan=_dronecan(can_table, "dronecan."),
+        fc=fc,
+        servo=servo,
+        nmea=nmea,
         source=where,
     )
 
 
-_SECTIONS = ("links", "estimator", "params", "routes", "dronecan")
+_SECTIONS = ("links", "estimator", "params", "routes", "dronecan", "fc", "servo", "nmea")
 # --can-* flags -> keys of the [dronecan] table
 _CAN_FLAGS = {
     "can_interface": "interface",

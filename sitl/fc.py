@@ -54,6 +54,7 @@ GRAVITY_MPS2 = 9.80665
 BOOT_USEC = 3_000_000  # the flight controller's uptime when the world starts
 REBOOT_SILENCE_S = 1.0
 MAX_RATE_OF_LOOP = 0.8  # ArduPilot's cap_message_interval
+MAX_CATCH_UP_LOOPS = 500  # a later start than this (5 s at 100 Hz) is a stall: time resumes
 RC_IGNORE = 0xFFFF
 RC_RELEASE_HIGH = 0xFFFE  # channels 9-18: release
 GPS_UERE_M = 1.5  # as drivers.fc.decode reads HDOP back
@@ -109,12 +110,14 @@ class FcStats:
     set_servos: int = 0
     reboots: int = 0
     bad_packets: int = 0
-    late_loops: int = 0
+    late_loops: int = 0  # loops that started more than a loop period late
+    send_failures: int = 0  # packets the link would not take (nobody reading, buffer full)
 
     def summary(self) -> str:
         return (f"sitl --as-fc: loops={self.loops} sent={self.sent} overrides={self.overrides} "
                 f"overrides_refused={self.overrides_refused} set_servos={self.set_servos} "
-                f"reboots={self.reboots} bad_packets={self.bad_packets}")  # fmt: skip
+                f"reboots={self.reboots} bad_packets={self.bad_packets} "
+                f"late_loops={self.late_loops} send_failures={self.send_failures}")  # fmt: skip
 
 
 @dataclass
@@ -195,18 +198,25 @@ class FlightController:
             while not self._stop.is_set():
                 if self.duration_s is not None and self.world.time_usec >= self.duration_s * 1e6:
                     break
-                self._step(period_usec, time.monotonic())
-                deadline += period_s
-                delay = deadline - time.monotonic()
-                if delay < -period_s:
+                # Hardware keeps real time whatever its loop does: after a late start (a
+                # loaded machine) the world catches up, and only the last step's streams go
+                # out, as a flight controller's scheduler sends its current values.
+                now = time.monotonic()
+                due = max(1, int((now - deadline) / period_s) + 1)
+                if due > MAX_CATCH_UP_LOOPS:
                     self.stats.late_loops += 1
-                    deadline = time.monotonic()  # a stall (a paused process): no burst after
-                await asyncio.sleep(max(0.0, delay))
+                    deadline, due = now, 1  # a stall (a paused process): no catching up
+                elif due > 1:
+                    self.stats.late_loops += 1
+                for k in range(due):
+                    self._step(period_usec, now, send=k == due - 1)
+                deadline += due * period_s
+                await asyncio.sleep(max(0.0, deadline - time.monotonic()))
         finally:
             reader.cancel()
         return self.stats
 
-    def _step(self, period_usec: int, now_s: float) -> None:
+    def _step(self, period_usec: int, now_s: float, send: bool = True) -> None:
         self.stats.loops += 1
         self._update_outputs(now_s)
         frame = self.world.advance(self.state.command, period_usec, self.on_step)
@@ -220,8 +230,8 @@ class FlightController:
             self._gps = frame.gps[-1]
         if frame.rpm:
             self._rpm = frame.rpm[-1].rpm
-        if now_s < self._silent_until:
-            return  # rebooting
+        if now_s < self._silent_until or not send:
+            return  # rebooting, or catching up
         self._send_due(frame.time_usec)
 
     def _send_due(self, world_usec: int) -> None:
@@ -283,6 +293,8 @@ class FlightController:
     def _send(self, msg: MAVLinkMessage) -> None:
         if self.link.send(self.encoder.encode(msg)):
             self.stats.sent += 1
+        else:
+            self.stats.send_failures += 1
 
     # --- outputs ------------------------------------------------------------------------------
 

@@ -62,7 +62,7 @@ async def _companion(tty: Path) -> list[str]:
     tasks = [asyncio.ensure_future(source.run(sink)), asyncio.ensure_future(servo.run())]
     try:
         await until(lambda: len(sink.samples(GpsFix)) >= 3, 10.0)
-        assert len(sink.samples(ImuSample)) >= 20
+        assert len(sink.samples(ImuSample)) >= 10  # 50 Hz against GPS at 5 Hz
         started = time.monotonic()
         while time.monotonic() - started < 2.0:
             servo.command(ActuatorCommand(sink.now_usec(), 0.6, 0.5, 0.0), True)

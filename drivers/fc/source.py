@@ -52,6 +52,8 @@ class FcSource:
         self._closed = False
         self._battery_status_seen = False
         self._last_imu_wall: float | None = None
+        # The contract's watchdog time: when the last batch was handed over (creation first).
+        self.last_sample_wall = time.monotonic()
         self._stale = False
         self._timesyncs_sent: dict[int, int] = {}  # our ts1 (ns) -> vehicle time sent (us)
         self._imu_message = self.settings.imu_message
@@ -97,6 +99,7 @@ class FcSource:
         self._closed = True
         self.connection.release()
 
+
     # --- receiving ------------------------------------------------------------------------
 
     def _on_packets(self, packets: Sequence[RawPacket]) -> None:
@@ -116,6 +119,7 @@ class FcSource:
             self._decode(raw, sink.now_usec(), samples)
         if samples:
             samples.sort(key=lambda s: s.time_usec)
+            self.last_sample_wall = time.monotonic()
             sink.deliver(SampleBatch(self.name, samples))
 
     def _decode(self, raw: RawPacket, now_usec: int, samples: list[Sample]) -> None:

@@ -64,6 +64,8 @@ class NmeaSource:
         self._closed = False
         self._wake = asyncio.Event()
         self._last_data: float | None = None
+        # The contract's watchdog time: when the last samples were handed over (creation first).
+        self.last_sample_wall = time.monotonic()
         self._silent = False
 
     @property
@@ -93,6 +95,7 @@ class NmeaSource:
         self._arrived()
         samples = self.decoder.feed(data, sink.now_usec())
         if samples:
+            self.last_sample_wall = time.monotonic()
             sink.deliver(SampleBatch(self.name, samples))
 
     async def _run_link(self, link: Link, sink: SampleSink) -> None:
