@@ -165,7 +165,8 @@ class FlightController:
         self.state = FcState()
         self.streams: dict[str, Stream] = {}
         self._parsers: dict[object, Parser] = {}
-        self._boot_at_usec = -BOOT_USEC  # world time at which the flight controller booted
+        # The world time it booted at: BOOT_USEC before it starts (a fresh power-up).
+        self._boot_at_usec = world.time_usec - BOOT_USEC
         self._stop = asyncio.Event()
         self._silent_until = 0.0
         self._log = log if log is not None else sys.stderr

@@ -17,8 +17,9 @@ both processes and prints one JSON object (`--json`) or a summary line:
 
 Cross-track error comes from the simulator's truth alone (`track_metrics`), so
 the same function scores a lockstep HIL run's truth for comparison: the legs
-start where the motor first turns (arming in AUTO) and each ends where the true
-track first comes within WP_RADIUS (read from the autopilot) of its waypoint.
+start where the motor first turns (arming in AUTO) and each ends at the true
+track's closest approach to its waypoint on its first pass within WP_RADIUS (read
+from the autopilot) plus `REACH_MARGIN_M`.
 """
 
 from __future__ import annotations
@@ -50,6 +51,8 @@ AUTO = 10
 STEP_TIMEOUT_S = 30.0
 PTY_WAIT_S = 30.0
 RPM_MOVING = 100.0
+# The autopilot reaches a waypoint by its estimate; the truth may still be a little off.
+REACH_MARGIN_M = 2.0
 
 
 class FlightFailed(Exception):
@@ -73,10 +76,14 @@ def track_metrics(
     legs = []
     for north, east in waypoints:
         distance = np.hypot(rows["north_m"] - north, rows["east_m"] - east)
-        inside = np.flatnonzero((distance <= radius_m) & (t >= t0))
-        if inside.size == 0:
+        near = (distance <= radius_m + REACH_MARGIN_M) & (t >= t0)
+        first = np.flatnonzero(near)
+        if first.size == 0:
             break
-        t1 = float(t[int(inside[0])])
+        # The first pass by the waypoint: from entering its circle to leaving it again.
+        leaving = np.flatnonzero(~near[first[0]:])
+        end = first[0] + (leaving[0] if leaving.size else near.size - first[0])
+        t1 = float(t[first[0] + int(np.argmin(distance[first[0]:end]))])
         legs.append(LegSpan(previous, (north, east), round(t0), round(t1)))
         previous, t0 = (north, east), t1
     out["waypoints_reached"] = len(legs)
@@ -92,6 +99,7 @@ class Chain:
     def __init__(self, work_dir: Path, gcs: Sequence[str], scenario: Path | None,
                  autopilot_args: Sequence[str] = ()) -> None:  # fmt: skip
         self.work_dir = work_dir
+        work_dir.mkdir(parents=True, exist_ok=True)
         self.tty = work_dir / "ttyFC"
         self.truth = work_dir / "truth.csv"
         self.scenario = scenario

@@ -150,7 +150,7 @@ class FcConnection:
     async def _read(self) -> None:
         link = self.link
         while not link.closed:
-            chunk = await link.recv(0.5)
+            chunk = await link.recv(0.1)  # also how soon a lost device is said
             self._take_link_events()
             if chunk is None:
                 continue
