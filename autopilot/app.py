@@ -38,14 +38,18 @@ from autopilot.runner import ControlRunner, Tick
 from autopilot.tlog import TlogWriter
 from autopilot.vehicle import SEVERITY_WARNING, Vehicle
 from drivers.fc import FcConnection, FcSource, ServoSink
+from drivers.fc.source import BOOKKEEPING as FC_BOOKKEEPING
 from drivers.hil_link import HilSink, HilSource
 from drivers.links import Link, LinkError, UdpLink, open_link
 from drivers.mavlink import Encoder
 from drivers.nmea import open_nmea
+from drivers.nmea.decode import BOOKKEEPING as NMEA_BOOKKEEPING
 from drivers.sinks import ActuatorSink
-from drivers.sources import SampleBatch, SampleSource
+from drivers.sources import MEASUREMENTS, SampleBatch, SampleSource
 
 COMPID_AUTOPILOT = 1
+# A source's counters of samples handed over carry the measurement's bare name ("gps").
+NOT_REFUSED = frozenset(MEASUREMENTS.values()) | FC_BOOKKEEPING | NMEA_BOOKKEEPING
 WATCHDOG_PERIOD_S = 0.1
 # In real time the simulator sends a frame every 30 ms; a silence this many control periods
 # long means it is gone (or stuck), and the vehicle runs on without it.
@@ -243,6 +247,8 @@ class Autopilot:
         rejected = dict(self.vehicle.rejected)
         for source in self.sources:
             for kind, count in source.counters.items():
+                if kind in NOT_REFUSED:
+                    continue  # samples handed over, or bookkeeping (no GPS fix yet)
                 # Decode refusals by sensor ("imu_nonfinite" counts against the IMU).
                 sensor = kind.split("_", 1)[0]
                 rejected[sensor] = rejected.get(sensor, 0) + count
@@ -256,6 +262,7 @@ class Autopilot:
             "sim_spin_hits": hil.spin_hits if hil is not None else 0,
             "rejected_samples": rejected,
             "runner_refusals": dict(stats.refused),
+            "source_counters": {source.name: dict(source.counters) for source in self.sources},
             "estimator_counters": dict(self.vehicle.estimator.counters),
             "gcs_refusals": self.gcs.refusals,
             "bad_packets": {

@@ -236,6 +236,9 @@ class FcSource:
             )
 
 
+# Counters that are bookkeeping, not refused samples (a summary leaves them out).
+BOOKKEEPING = CONDITIONS | {"not_selected", "other_system", "untimed_before_sync", "stale"}
+
 _IMUS = frozenset({"RAW_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "HIGHRES_IMU"})
 _UNTIMED = frozenset(
     {"RPM", "ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8", "SYS_STATUS", "BATTERY_STATUS"}

@@ -54,6 +54,11 @@ TALKERS = frozenset({
 })  # fmt: skip
 
 
+# Counters that are bookkeeping, not refused samples (a summary leaves them out).
+BOOKKEEPING = frozenset({"comment", "unused", "rmc_void", "gga_no_fix", "gga_no_velocity",
+                         "ths_invalid", "stale"})  # fmt: skip
+
+
 @dataclass(frozen=True, slots=True)
 class NmeaDecodeSettings:
     latency_usec: int = 0  # how long before its arrival a sentence was measured
