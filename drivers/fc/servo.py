@@ -26,6 +26,32 @@ Two ways to the outputs, `method`:
   the pulse with no timeout of its own: if the companion dies the output stays
   where it was. Prefer "rc_override".
 
+The `[servo]` table of the autopilot's config (every key optional):
+
+```toml
+[servo]
+method = "rc_override"     # or "set_servo"
+rate_hz = 25.0             # RC overrides per second (20 or more)
+mismatch_us = 15           # SERVO_OUTPUT_RAW this far from what was asked ...
+mismatch_s = 1.0           # ... for this long is reported
+[servo.motor]              # the jet ESC (both jets): stopped at trim
+channel = 3
+min_us = 1000
+trim_us = 1000
+max_us = 2000
+reversed = false
+[servo.nozzle]             # the nozzle servo: centred at trim
+channel = 1
+min_us = 1100
+trim_us = 1500
+max_us = 1900
+[servo.bucket]             # the reversing bucket: up at trim
+channel = 4
+min_us = 1100
+trim_us = 1100
+max_us = 1900
+```
+
 The flight controller's SERVO_OUTPUT_RAW is read back and compared with what
 was asked; an output off by more than `mismatch_us` from every pulse asked in
 the last `readback_lag_s` for longer than `mismatch_s` is reported (once per
