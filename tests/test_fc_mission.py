@@ -64,8 +64,10 @@ def test_the_cable_pulled_and_put_back_under_a_running_autopilot(tmp_path: Path)
             "-m", "autopilot", "--sensors", "fc", "--fc", f"{tty}:115200", "--actuators",
             "servo", "--log-dir", str(tmp_path / "logs"), "--gcs", "udpout:127.0.0.1:9"], out)
         try:
-            # Running: overrides coming at 25 Hz, home set (the failsafes run from then on).
-            await until(lambda: fc.stats.overrides > 20 and "Home set" in _read(out), 30.0)
+            # Running: home set (the failsafes run from then on), the IMU streaming a while.
+            await until(lambda: "RAW_IMU" in fc.streams and "Home set" in _read(out), 30.0)
+            sent = fc.stats.sent
+            await until(lambda: fc.stats.sent > sent + 50 and fc.stats.overrides > 20)
             fc.stop()
             link.close()  # the cable is out: the data stops, the device vanishes
             await task
