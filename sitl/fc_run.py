@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import signal
 import sys
 import tempfile
 import time
@@ -259,8 +260,13 @@ def build_parser() -> ArgumentParser:
     return p  # fmt: skip
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt  # SIGTERM stops the chain as Ctrl-C does: both children too
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _interrupt)
     work = Path(args.work_dir) if args.work_dir else Path(tempfile.mkdtemp(prefix="jetpilot-fc-"))
     work.mkdir(parents=True, exist_ok=True)
     scenario = Path(args.scenario or args.fly) if (args.scenario or args.fly) else None
@@ -269,7 +275,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     chain = Chain(work, gcs if not args.fly or args.gcs else [], scenario, extra)
     try:
         if args.fly:
-            result = asyncio.run(fly(chain, Path(args.fly)))
+            try:
+                result = asyncio.run(fly(chain, Path(args.fly)))
+            except KeyboardInterrupt:
+                chain.stop()
+                return 130
             if args.json:
                 print(json.dumps(result))
             else:
