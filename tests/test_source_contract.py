@@ -18,12 +18,15 @@ from typing import Any, TypeVar
 
 import dronecan
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from drivers.can import BusConfig, CanBus, CanNode, DroneCanSettings, NodeIdentity, open_dronecan
+from drivers.fc import FcConnection, FcSettings, FcSource
 from drivers.hil import HIL_GPS, HIL_SENSOR, RPM
 from drivers.hil_link import HilSink, HilSource
-from drivers.links import LoopbackLink
+from drivers.links import Faults, LoopbackLink
 from drivers.mavlink import Encoder
+from drivers.nmea import NmeaSource
 from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample
 from drivers.sources import Sample, SampleBatch, SampleSource, measurement
 from sitl.config import load_boat_config
@@ -142,9 +145,88 @@ def _can_hostile() -> list[Any]:
     ]
 
 
+# --- a flight controller's MAVLink streams -------------------------------------------------------
+
+_FC = Encoder(1, 1)  # the flight controller's ids
+_FC_HEARTBEAT = mav.MAVLink_heartbeat_message(
+    mav.MAV_TYPE_SURFACE_BOAT, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 1, 4, mav.MAV_STATE_STANDBY, 3)
+
+
+async def _fc_open() -> Opened:
+    link, peer = LoopbackLink.pair("fc", Faults(fragment=True), seed=9)  # a byte stream
+    source = FcSource(FcConnection(link, FcSettings()))
+    return Opened(source, peer.send, peer.close)
+
+
+def _fc_honest() -> list[tuple[Any, dict[str, int]]]:
+    items: list[tuple[Any, dict[str, int]]] = [(_FC.encode(_FC_HEARTBEAT), {})]
+    for i in range(40):  # 0.8 s of RAW_IMU at 50 Hz, GPS at 5 Hz
+        t = 5_000_000 + i * 20_000
+        imu = mav.MAVLink_raw_imu_message(t, 10, -5, -1000, 1, 2, 3, 250, 10, 400, 0, 4500)
+        items.append((_FC.encode(imu), {"imu": 1, "mag": 1}))
+        if i % 10 == 9:
+            gps = mav.MAVLink_gps_raw_int_message(t, 3, 379838000, 237275000, 5000, 80, 120,
+                                                  150, 4500, 10)  # fmt: skip
+            items.append((_FC.encode(gps), {"gps": 1}))
+    return items
+
+
+def _fc_hostile() -> list[Any]:
+    nan = math.nan
+    return [
+        b"\xfd\x20garbage that is not a packet\x00",
+        _FC.encode(mav.MAVLink_highres_imu_message(5_100_000, nan, 0, -9.8, 0, 0, 0, 0, 0, 0,
+                                                   0, 0, 0, 0, 0x3F, 0)),
+        _FC.encode(mav.MAVLink_raw_imu_message(5_100_000, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)),
+        _FC.encode(mav.MAVLink_gps_raw_int_message(5_100_000, 3, 0, 0, 0, 80, 80, 0, 0, 9)),
+        _FC.encode(mav.MAVLink_raw_imu_message(10**17, 0, 0, -1000, 0, 0, 0, 0, 0, 0, 0, 0)),
+        # Another system's telemetry on the same cable.
+        Encoder(7, 1).encode(mav.MAVLink_raw_imu_message(5_100_000, 0, 0, -1000, 0, 0, 0, 0, 0,
+                                                         0, 0, 0)),
+    ]
+
+
+# --- an NMEA GPS and GPS compass ------------------------------------------------------------------
+
+
+def _nmea(body: str) -> bytes:
+    checksum = 0
+    for ch in body.encode():
+        checksum ^= ch
+    return f"${body}*{checksum:02X}\r\n".encode()
+
+
+async def _nmea_open() -> Opened:
+    link, peer = LoopbackLink.pair("nmea", Faults(fragment=True), seed=4)
+    return Opened(NmeaSource(link), peer.send, peer.close)
+
+
+def _nmea_honest() -> list[tuple[Any, dict[str, int]]]:
+    items: list[tuple[Any, dict[str, int]]] = []
+    for i in range(40):
+        items.append((_nmea(f"GPRMC,1200{i:02d},A,3759.0280,N,02343.6500,E,5.0,90.0,160826,,"),
+                      {"gps": 1}))  # fmt: skip
+        items.append((_nmea(f"HEHDT,{90 + i * 0.1:.1f},T"), {"heading": 1}))
+    return items
+
+
+def _nmea_hostile() -> list[Any]:
+    return [
+        b"# a comment line\r\n",
+        b"59.0280,N,02343.6500,E,5.0,90.0*00\r\n",  # the tail of a line, joined mid-way
+        _nmea("GPRMC,120000,A,3759.0280,N,02343.6500,E,5.0,90.0,160826,,")[:-5] + b"00\r\n",
+        _nmea("GPGLC,9960,,,,,,,,,,,,"),
+        _nmea("GPRMC,120000,A,3759.0280,N,02343.6500,E,nan,90.0,160826,,"),
+        _nmea("HEHDT,inf,T"),
+        _nmea("QQRMC,120000,A,3759.0280,N,02343.6500,E,5.0,90.0,160826,,"),
+    ]
+
+
 SOURCES: dict[str, Case] = {
     "hil": Case(_hil_open, _hil_honest, _hil_hostile, drives_clock=True),
     "dronecan": Case(_can_open, _can_honest, _can_hostile),
+    "fc": Case(_fc_open, _fc_honest, _fc_hostile),
+    "nmea": Case(_nmea_open, _nmea_honest, _nmea_hostile),
 }
 
 

@@ -32,7 +32,7 @@ satellite count; 0 for `h_acc`/`v_acc` ("not given") and for GPS yaw ("no yaw
 configured"), 65535 for GPS yaw "configured but unavailable", 36000 for yaw
 due north; an all-zero magnetometer is "no compass". Unknown accuracies come
 out as 0.0 when nothing can be derived (the estimator then uses its
-configured default) and as inf for a heading.
+configured default), and a GPS yaw without `hdg_acc` as GPS_YAW_STD_DEG.
 
 Stable issue kinds (`Issue.kind`, counted by the source): `<sensor>_range`,
 `<sensor>_nonfinite`, `<sensor>_saturated`, `<sensor>_no_data`, `time_epoch`,
@@ -77,6 +77,7 @@ GPS_YAW_UNAVAILABLE = 0xFFFF
 # Position accuracy when a receiver gives only HDOP: HDOP times a typical
 # user-equivalent range error of a single-frequency receiver.
 GPS_UERE_M = 1.5
+GPS_YAW_STD_DEG = 1.0  # a moving-baseline GPS's yaw when it does not give hdg_acc
 
 # Physical bounds: what a boat's sensors can read, not what the fields can hold.
 ACCEL_MAX_MPS2 = 16.0 * GRAVITY_MPS2  # a 16 g accelerometer's full scale
@@ -317,7 +318,7 @@ def _gps(f: dict[str, Any], _untimed: int | None, out: FcDecode) -> None:
             _refuse(out, "heading_range", f"{out.message}: yaw {yaw_cdeg} cdeg out of range")
             return
         hdg_acc = f["hdg_acc"]  # degE5; 0 is "unknown"
-        accuracy = math.radians(hdg_acc * 1e-5) if hdg_acc else math.inf
+        accuracy = math.radians(hdg_acc * 1e-5 if hdg_acc else GPS_YAW_STD_DEG)
         heading = math.radians((yaw_cdeg % 36000) * 0.01)
         out.samples.append(HeadingSample(time_usec, heading, accuracy))
 

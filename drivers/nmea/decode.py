@@ -27,7 +27,8 @@ error (`uere_m`), else unknown (0.0: the estimator's default applies).
 Heading. HDT and THS are true headings (THS mode V is invalid); HDG is the
 magnetic sensor's heading, made true with its deviation and variation fields
 (east positive), and refused (`hdg_no_variation`) without a variation, since
-a magnetic heading is not a true one.
+a magnetic heading is not a true one. None of them says how good it is: the
+accuracy is the configured `heading_std_rad`.
 """
 
 from __future__ import annotations
@@ -65,6 +66,7 @@ class NmeaDecodeSettings:
     uere_m: float = 1.5
     companion_s: float = 1.5  # GGA/GSA/GST/VTG used with an RMC at most this much older
     rmc_absent_s: float = 3.0
+    heading_std_rad: float = 0.0175  # 1 deg: HDT, HDG and THS do not say how good they are
 
 
 @dataclass
@@ -264,7 +266,8 @@ class NmeaDecoder:
         if not (math.isfinite(degrees) and -360.0 <= degrees <= 720.0):
             self._count_bad(f"{kind.lower()}_range", f"{kind}: heading {degrees}")
             return
-        out.append(HeadingSample(time_usec, math.radians(degrees % 360.0), math.inf))
+        accuracy = self.settings.heading_std_rad
+        out.append(HeadingSample(time_usec, math.radians(degrees % 360.0), accuracy))
         self.report.count("heading")
 
     def _count_bad(self, kind: str, line: str) -> None:

@@ -16,6 +16,7 @@ stop (`stale_s`) and when they come back.
 [nmea]
 latency_s = 0.05
 uere_m = 1.5        # HDOP x this is the position error when there is no GST
+heading_std_deg = 1.0
 ```
 """
 
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import re
 import time
 from dataclasses import dataclass
@@ -43,9 +45,12 @@ class NmeaSettings:
     uere_m: float = bounded(1.5, lo=0.1, hi=50.0, unit="m", doc="HDOP x this = position error")
     stale_s: float = bounded(2.0, lo=0.2, hi=60.0, unit="s", doc="silence reported after this")
     file_speedup: float = bounded(1.0, lo=0.1, hi=1000.0, doc="a file is played this much faster")
+    heading_std_deg: float = bounded(
+        1.0, lo=0.01, hi=30.0, unit="deg", doc="1-sigma error of HDT/HDG/THS, which do not say")
 
     def decode_settings(self) -> NmeaDecodeSettings:
-        return NmeaDecodeSettings(latency_usec=round(self.latency_s * 1e6), uere_m=self.uere_m)
+        return NmeaDecodeSettings(latency_usec=round(self.latency_s * 1e6), uere_m=self.uere_m,
+                                  heading_std_rad=math.radians(self.heading_std_deg))
 
 
 class NmeaSource:
