@@ -17,6 +17,7 @@ import dronecan
 import pytest
 
 from drivers.can import BusConfig, CanBus, CanNode, DroneCanSettings, NodeIdentity, open_dronecan
+from drivers.fc import FcConnection, FcSettings, ServoOutput, ServoSettings, ServoSink
 from drivers.hil import decode_actuators
 from drivers.hil_link import HilSink
 from drivers.links import LoopbackLink
@@ -87,7 +88,38 @@ def _dronecan(limits: OutputLimits) -> Rig:
     return Rig(sink, applied, listener.close, resolution=2e-3)
 
 
-SINKS: dict[str, Callable[[OutputLimits], Rig]] = {"hil": _hil, "dronecan": _dronecan}
+def _servo(limits: OutputLimits) -> Rig:
+    """RC_CHANNELS_OVERRIDE to a flight controller, read back into the command through the
+    outputs' travel (drivers/fc/servo.py: trim is the safe pulse of each)."""
+    link, peer = LoopbackLink.pair("fc")
+    settings = ServoSettings()
+    sink = ServoSink(FcConnection(link, FcSettings()), settings, limits)
+    parser = Parser()
+    held: list[ActuatorCommand] = []
+
+    def unmap(output: ServoOutput, pulse: int) -> float:
+        x = (pulse - output.trim_us) / (
+            (output.max_us - output.trim_us) if pulse >= output.trim_us
+            else (output.trim_us - output.min_us))  # fmt: skip
+        return -x if output.reversed else x
+
+    def applied() -> ActuatorCommand | None:
+        while (data := peer.recv_nowait()) is not None:
+            for raw in parser.feed_raw(data):
+                if raw.spec.name == "RC_CHANNELS_OVERRIDE":
+                    values = raw.spec.unpack_args(raw.payload)[2:]  # chan1_raw ... chan18_raw
+                    held.append(ActuatorCommand(
+                        0, unmap(settings.motor, values[settings.motor.channel - 1]),
+                        unmap(settings.nozzle, values[settings.nozzle.channel - 1]),
+                        unmap(settings.bucket, values[settings.bucket.channel - 1])))  # fmt: skip
+        return held[-1] if held else None
+
+    return Rig(sink, applied, peer.close, resolution=3e-3)  # 1 us in 400 us
+
+
+SINKS: dict[str, Callable[[OutputLimits], Rig]] = {
+    "hil": _hil, "dronecan": _dronecan, "servo": _servo,
+}  # fmt: skip
 
 
 @pytest.fixture(params=sorted(SINKS))
