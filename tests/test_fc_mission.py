@@ -4,7 +4,7 @@
   flight controller on a pseudo-terminal, the autopilot on its serial side with
   `--sensors fc --actuators servo`: every waypoint, and a cross-track RMS within 1.5x of
   the same scenario flown in lockstep over HIL, both scored from the truth alone
-  (`sitl.fc_run.track_metrics`). About 45 s: 30 s of real-time flight, 15 s of HIL.
+  (`sitl.fc_run.track_metrics`). About 40 s: 25 s of real-time flight, 15 s of HIL.
 - The cable pulled and put back under a running autopilot: said once each way, the
   failsafe acting in between, the streams back after. About 12 s.
 """
@@ -28,7 +28,7 @@ from sitl.world import Home, World
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "configs" / "scenarios" / "two_legs.toml"
-WAYPOINTS = [(25.0, 0.0), (25.0, 25.0)]
+WAYPOINTS = [(20.0, 0.0), (20.0, 20.0)]
 
 
 def test_a_two_leg_mission_flown_through_the_flight_controller_path(tmp_path: Path) -> None:

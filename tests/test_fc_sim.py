@@ -74,6 +74,8 @@ async def _companion(tty: Path) -> list[str]:
         tasks[1].cancel()
         servo.close()  # the last thing sent: the safe value, which the outputs then read
         await until(lambda: bool(outputs) and outputs[-1] == (1500, 1000), 5.0)
+        settled = len(outputs) + 5  # half a second more: the nozzle servo travels back
+        await until(lambda: len(outputs) >= settled, 5.0)
         return source.take_events()
     finally:
         for task in tasks:
