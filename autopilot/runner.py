@@ -166,14 +166,28 @@ class ControlRunner:
         if batch.clock_usec is not None:
             self.advance_to(batch.clock_usec)
 
-    def advance_to(self, time_usec: int) -> None:
-        """Move the clock (never back) and run every tick due, at most MAX_CATCH_UP_TICKS."""
+    @property
+    def next_tick_usec(self) -> int | None:
+        """The deadline of the next control tick (None before the clock first moved)."""
+        return self._next_tick_usec
+
+    def advance_to(self, time_usec: int, early_usec: int = 0) -> None:
+        """Move the clock (never back) and run every tick due, at most MAX_CATCH_UP_TICKS.
+
+        `early_usec` lets a host run the next tick up to that long before its deadline,
+        right after fresh data (hardware: an IMU sample just arrived), so the command
+        leaves as soon after its data as it can. The tick still gets its deadline as its
+        time, and the clock moves to it: the control law's period stays CTRL_TS exactly.
+        """
         clock = self.clock
         clock.advance_to(time_usec)
         now = clock.now_usec()
         period = self._period_usec
         if self._next_tick_usec is None:
             self._next_tick_usec = now
+        if early_usec and now < self._next_tick_usec <= now + early_usec:
+            clock.advance_to(self._next_tick_usec)
+            now = self._next_tick_usec
         due = (now - self._next_tick_usec) // period + 1
         if due > MAX_CATCH_UP_TICKS:
             skipped = due - MAX_CATCH_UP_TICKS

@@ -19,6 +19,8 @@ checks on each of them (python-can's back-to-back suite is the model):
   datagrams on datagram links (`stream` False) and arbitrary slices of a byte
   stream on stream links (`stream` True): a stream's parser keeps the tail of a
   packet cut across two chunks, one parser per peer.
+- A `recv` never returns without giving the event loop a turn, so one task reading a
+  busy link cannot starve the others.
 - Received chunks wait in a queue bounded in chunks and in bytes; when it is full
   the newest chunk is dropped and counted (`stats.dropped_rx`), so a flood never
   grows memory and what was accepted first is kept.
@@ -123,7 +125,12 @@ class Link(abc.ABC):
 
     async def recv_from(self, timeout: float | None = None) -> tuple[bytes, Peer] | None:
         if self._queue:
-            return self._pop()
+            # A backlog is handed out one loop turn at a time: a task that reads a link as
+            # fast as it can must not starve the others (a ground station's heartbeat among
+            # them) for as long as the backlog lasts.
+            await asyncio.sleep(0)
+            if self._queue:
+                return self._pop()
         if self._closed:
             return None
         loop = asyncio.get_running_loop()
