@@ -1,0 +1,195 @@
+"""`python -m autopilot.replay LOG`: a telemetry log summarised, streamed back, reported on.
+
+Exit codes: 0 done, or a stream stopped by Ctrl-C/SIGTERM (it says where);
+2 bad arguments, a file that is not a usable log, a link or a folder that
+cannot be opened. User errors print one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from autopilot.replay.load import LoadedLog, load
+from autopilot.replay.stream import ProgressLine, StreamResult, stream
+from drivers.cli import ArgumentParser, fail, finite_float, positive_float
+from drivers.errors import JetpilotError
+
+PROG = "python -m autopilot.replay"
+
+
+class _UsageError(JetpilotError):
+    """A flag that does not fit the log (--from past its end)."""
+
+
+def non_negative_float(text: str) -> float:
+    value = finite_float(text)
+    if value < 0.0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    return value
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(
+        prog=PROG,
+        description="Read a telemetry log (.tlog: ours, MAVProxy's, QGroundControl's, Mission "
+        "Planner's) and print what it holds; stream it back to a ground station as if the "
+        "vehicle were live (--to); write plots, a JSON summary and an HTML page (--report).",
+    )
+    parser.add_argument("log", metavar="LOG", help="the .tlog file")
+    parser.add_argument(
+        "--to",
+        metavar="URL",
+        help="stream the vehicle's packets to a ground station at URL, with the log's timing "
+        "(udpout:127.0.0.1:14550 reaches QGroundControl, MAVProxy and Mission Planner on "
+        "their default port; also udpin:, tcp:, tcpin:, DEVICE:BAUD). The recorded ground "
+        "station's own packets and the simulator's link are left out; the station's requests "
+        "are answered from the log (parameters, mission), changes refused. Ctrl-C stops",
+    )
+    parser.add_argument(
+        "--speed",
+        type=positive_float,
+        default=1.0,
+        metavar="X",
+        help="with --to: X times faster than the log's timing (default 1)",
+    )
+    parser.add_argument(
+        "--from",
+        dest="from_s",
+        type=non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="with --to: start S seconds into the log (on its timeline; default 0)",
+    )
+    parser.add_argument(
+        "--loop", action="store_true", help="with --to: start again at the end, until Ctrl-C"
+    )
+    parser.add_argument(
+        "--report",
+        metavar="DIR",
+        help="write DIR/*.png, DIR/summary.json and DIR/report.html (self-contained) of what "
+        "the log holds: track, speed and heading against setpoints, loops, estimator, "
+        "commands and RPM, events",
+    )
+    parser.add_argument(
+        "--json", action="store_true", help="print the summary as one JSON object on stdout"
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.to is None:
+        for flag, given in (
+            ("--speed", args.speed != 1.0),
+            ("--from", args.from_s != 0.0),
+            ("--loop", args.loop),
+        ):
+            if given:
+                parser.error(f"{flag} needs --to URL")
+    started = time.monotonic()
+    try:
+        if args.report is not None:
+            from autopilot.replay.report import write_report  # matplotlib: only when drawing
+
+            report = write_report(args.log, args.report)
+            summary = report.summary
+            if not args.json:
+                print(f"report: {report.html} ({len(report.plots)} plots)")
+                for name, why in report.skipped.items():
+                    print(f"  not drawn: {name}: {why}")
+            log = load(args.log) if args.to is not None else None
+        else:
+            log = load(args.log)
+            summary = log.summary()
+        if args.to is not None:
+            assert log is not None
+            summary["stream"] = _stream(log, args)
+    except JetpilotError as exc:
+        fail(parser.prog, str(exc))
+    summary["wall_time_s"] = round(time.monotonic() - started, 3)
+    if args.json:
+        json.dump(summary, sys.stdout)
+        sys.stdout.write("\n")
+    elif args.report is None and args.to is None:
+        _print_summary(summary)
+    return 0
+
+
+def _stream(log: LoadedLog, args: argparse.Namespace) -> dict[str, Any]:
+    duration = log.timeline.duration_s
+    if args.from_s > duration:
+        raise _UsageError(f"--from {args.from_s:g} is past the end of the log ({duration:.1f} s)")
+    if not args.json:
+        print(f"streaming {log.path.name} to {args.to}: {log.timeline.reason}", file=sys.stderr)
+        if log.vehicle.modes == []:
+            print(
+                "  the log has no HEARTBEAT of a vehicle: a ground station will not show it",
+                file=sys.stderr,
+            )
+    progress = ProgressLine(duration, args.speed, args.loop)
+    result = asyncio.run(_run_stream(log, args, progress))
+    print(_stream_line(result, duration, args.speed), file=sys.stderr)
+    return {
+        "url": args.to,
+        "speed": args.speed,
+        "from_s": args.from_s,
+        "clock": log.timeline.clock,
+        "sent": result.sent,
+        "passes": result.passes,
+        "position_s": round(result.position_s, 3),
+        "stopped": result.stopped,
+        "wall_time_s": round(result.wall_time_s, 3),
+        "answered": result.answered,
+        "ignored": result.ignored,
+        "link_dropped": result.link_dropped,
+    }
+
+
+async def _run_stream(
+    log: LoadedLog, args: argparse.Namespace, progress: ProgressLine
+) -> StreamResult:
+    task = asyncio.current_task()
+    assert task is not None
+    # Ctrl-C is asyncio.run's own cancellation; SIGTERM gets the same.
+    asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, task.cancel)
+    return await stream(log, args.to, args.speed, args.from_s, args.loop, progress)
+
+
+def _stream_line(result: StreamResult, duration_s: float, speed: float) -> str:
+    how = "stopped" if result.stopped else "done"
+    return (
+        f"{how}: {result.sent} packets sent in {result.wall_time_s:.1f} s, up to"
+        f" {result.position_s:.1f} of {duration_s:.1f} s of the log at {speed:g}x"
+        + (f", {result.passes} full pass(es)" if result.passes > 1 else "")
+    )
+
+
+def _print_summary(summary: dict[str, Any]) -> None:
+    print(f"{summary['log']}: {summary['messages']:,} messages, {summary['log_duration_s']:.1f} s")
+    print(f"  {summary['clock_reason']}")
+    print(
+        f"  vehicle {summary['vehicle']}, ground station(s) "
+        f"{', '.join(summary['ground_stations']) or 'none'}"
+    )
+    if summary["bad_data"] or summary["unknown_id"] or summary["truncated_tail_bytes"]:
+        print(
+            f"  skipped: {summary['bad_data']} stretch(es) of non-MAVLink bytes"
+            f" ({summary['bad_data_bytes']:,} bytes), {summary['unknown_id']} unknown message(s),"
+            f" a cut-short tail of {summary['truncated_tail_bytes']} bytes"
+        )
+    if summary["mavlink1"]:
+        print(f"  {summary['mavlink1']} MAVLink 1 packet(s)")
+    top = sorted(summary["types"].items(), key=lambda kv: -kv[1])[:12]
+    print("  " + ", ".join(f"{name} {count}" for name, count in top))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

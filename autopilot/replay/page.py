@@ -1,0 +1,115 @@
+"""The report's HTML page: one file, the plots embedded as data URIs, no scripts, no fetches."""
+
+from __future__ import annotations
+
+import base64
+import html
+from typing import Any
+
+MAX_EVENT_ROWS = 500
+TITLES = {
+    "track": "Track",
+    "speed_heading": "Speed and heading",
+    "loops": "Loops",
+    "estimator": "Estimator",
+    "commands": "Commands",
+}
+_STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
+h1 { font-size: 1.5em; } h2 { font-size: 1.15em; margin-top: 1.6em; }
+table { border-collapse: collapse; font-size: 0.9em; }
+td, th { border-bottom: 1px solid #ddd; padding: 0.2em 0.8em; text-align: left; }
+img { max-width: 100%; border: 1px solid #eee; }
+.missing { color: #777; font-style: italic; }
+.scroll { max-height: 24em; overflow-y: auto; }
+"""
+
+
+def _e(value: object) -> str:
+    return html.escape(str(value))
+
+
+def _facts(summary: dict[str, Any]) -> list[tuple[str, str]]:
+    mission = summary.get("mission") or {}
+    rows = [
+        ("log", summary["log"]),
+        ("duration", f"{summary['log_duration_s']:.1f} s ({summary['clock_reason']})"),
+        ("messages", f"{summary['messages']:,}"),
+        ("bad data", f"{summary['bad_data']} stretch(es), {summary['bad_data_bytes']:,} bytes"),
+        ("vehicle", summary["vehicle"] or "none found"),
+        ("ground stations", ", ".join(summary["ground_stations"]) or "none"),
+        ("distance", "-" if summary.get("distance_m") is None else f"{summary['distance_m']} m"),
+        (
+            "mission",
+            f"{mission.get('waypoints_reached', 0)} of {mission.get('waypoints_total', 0)}"
+            " waypoints reached",
+        ),
+    ]
+    truth = summary.get("log_estimate_vs_truth")
+    if truth:
+        heading = truth["heading_rms_deg"]
+        rows.append(
+            (
+                "estimate vs truth",
+                f"{truth['position_rms_m']} m RMS, heading {heading} deg RMS"
+                f" ({truth['samples']} samples against {truth['truth']})",
+            )
+        )
+    gps = summary.get("gps_vs_log_estimate")
+    if gps:
+        rows.append(
+            (
+                "GPS vs estimate",
+                f"{gps['position_rms_m']} m RMS, median {gps['position_median_m']} m",
+            )
+        )
+    return [(k, str(v)) for k, v in rows]
+
+
+def html_page(
+    summary: dict[str, Any],
+    pngs: dict[str, bytes],
+    skipped: dict[str, str],
+    events: list[tuple[float, str, str]],
+) -> str:
+    title = f"Replay report: {summary['log'].rsplit('/', 1)[-1]}"
+    out = [
+        "<!doctype html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>{_e(title)}</title><style>{_STYLE}</style></head><body>",
+        f"<h1>{_e(title)}</h1>",
+        "<table>",
+        *(f"<tr><th>{_e(k)}</th><td>{_e(v)}</td></tr>" for k, v in _facts(summary)),
+        "</table>",
+    ]
+    for name, label in TITLES.items():
+        out.append(f"<h2>{_e(label)}</h2>")
+        if name in pngs:
+            data = base64.b64encode(pngs[name]).decode("ascii")
+            out.append(f'<img alt="{_e(label)}" src="data:image/png;base64,{data}">')
+        else:
+            out.append(f'<p class="missing">Not drawn: {_e(skipped.get(name, "no data"))}.</p>')
+    out.append(f"<h2>Events ({len(events)})</h2>")
+    if events:
+        out.append(
+            '<div class="scroll"><table><tr><th>time (s)</th><th>kind</th><th>what</th></tr>'
+        )
+        out += [
+            f"<tr><td>{t:.2f}</td><td>{_e(kind)}</td><td>{_e(text)}</td></tr>"
+            for t, kind, text in events[:MAX_EVENT_ROWS]
+        ]
+        out.append("</table></div>")
+        if len(events) > MAX_EVENT_ROWS:
+            out.append(f'<p class="missing">{len(events) - MAX_EVENT_ROWS} more in the log.</p>')
+    else:
+        out.append('<p class="missing">No mode changes or STATUSTEXT in this log.</p>')
+    out.append('<h2>Messages by type</h2><div class="scroll"><table>')
+    types = sorted(summary["types"].items(), key=lambda kv: -kv[1])
+    out += [f"<tr><td>{_e(name)}</td><td>{count:,}</td></tr>" for name, count in types]
+    out.append("</table></div>")
+    if summary.get("notes"):
+        out.append("<h2>Reading notes</h2><ul>")
+        out += [f"<li>{_e(note)}</li>" for note in summary["notes"]]
+        out.append("</ul>")
+    out.append("</body></html>")
+    return "\n".join(out) + "\n"
