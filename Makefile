@@ -40,6 +40,7 @@ bench: warm
 	$(BIN)/python bench/sitl.py
 	$(BIN)/python bench/loop.py
 	$(BIN)/python bench/can.py
+	$(BIN)/python bench/replay.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

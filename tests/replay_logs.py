@@ -11,14 +11,29 @@ import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from drivers.mavlink import Encoder
 
+ROOT = Path(__file__).resolve().parent.parent
+# ../shared/data/logs beside the checkout, or beside the folder of worktrees it sits in.
+SHARED_LOGS = next(
+    (p / "shared/data/logs" for p in ROOT.parents if (p / "shared/data/logs").is_dir()),
+    ROOT.parent / "shared/data/logs",
+)
 STAMP = struct.Struct(">Q")
 UNIX_BASE_USEC = 1_765_000_000_000_000  # December 2025
 PARAM_NAME = "WP_SPEED"
 PARAM_VALUE = 1.75
+
+
+def shared_log(name: str) -> Path:
+    """A third-party log from ../shared/data/logs; skips the test when it is not there."""
+    path = SHARED_LOGS / name
+    if not path.is_file():
+        pytest.skip(f"{name} is not in {SHARED_LOGS} (third-party logs live outside the repo)")
+    return path
 
 
 def record(stamp_usec: int, data: bytes) -> bytes:

@@ -13,13 +13,14 @@ import json
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from autopilot.replay.load import LoadedLog, load
 from autopilot.replay.stream import ProgressLine, StreamResult, stream
 from drivers.cli import ArgumentParser, fail, finite_float, positive_float
 from drivers.errors import JetpilotError
+from drivers.links import LinkError, parse_url
 
 PROG = "python -m autopilot.replay"
 
@@ -35,6 +36,15 @@ def non_negative_float(text: str) -> float:
     return value
 
 
+def _url(text: str) -> str:
+    """A connection URL, checked before the log is read (the link opens later)."""
+    try:
+        parse_url(text)
+    except LinkError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def build_parser() -> ArgumentParser:
     parser = ArgumentParser(
         prog=PROG,
@@ -46,6 +56,7 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "--to",
         metavar="URL",
+        type=_url,
         help="stream the vehicle's packets to a ground station at URL, with the log's timing "
         "(udpout:127.0.0.1:14550 reaches QGroundControl, MAVProxy and Mission Planner on "
         "their default port; also udpin:, tcp:, tcpin:, DEVICE:BAUD). The recorded ground "
@@ -114,6 +125,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             summary["stream"] = _stream(log, args)
     except JetpilotError as exc:
         fail(parser.prog, str(exc))
+    except KeyboardInterrupt:  # before the stream began: nothing to close, nothing half done
+        print(f"{parser.prog}: stopped (Ctrl-C)", file=sys.stderr)
+        return 0
     summary["wall_time_s"] = round(time.monotonic() - started, 3)
     if args.json:
         json.dump(summary, sys.stdout)
@@ -127,15 +141,18 @@ def _stream(log: LoadedLog, args: argparse.Namespace) -> dict[str, Any]:
     duration = log.timeline.duration_s
     if args.from_s > duration:
         raise _UsageError(f"--from {args.from_s:g} is past the end of the log ({duration:.1f} s)")
-    if not args.json:
+
+    def announce() -> None:
+        # On stderr, with --json too: stdout holds only the JSON.
         print(f"streaming {log.path.name} to {args.to}: {log.timeline.reason}", file=sys.stderr)
-        if log.vehicle.modes == []:
+        if not log.vehicle.modes:
             print(
                 "  the log has no HEARTBEAT of a vehicle: a ground station will not show it",
                 file=sys.stderr,
             )
+
     progress = ProgressLine(duration, args.speed, args.loop)
-    result = asyncio.run(_run_stream(log, args, progress))
+    result = asyncio.run(_run_stream(log, args, progress, announce))
     print(_stream_line(result, duration, args.speed), file=sys.stderr)
     return {
         "url": args.to,
@@ -154,13 +171,13 @@ def _stream(log: LoadedLog, args: argparse.Namespace) -> dict[str, Any]:
 
 
 async def _run_stream(
-    log: LoadedLog, args: argparse.Namespace, progress: ProgressLine
+    log: LoadedLog, args: argparse.Namespace, progress: ProgressLine, announce: Callable[[], None]
 ) -> StreamResult:
     task = asyncio.current_task()
     assert task is not None
     # Ctrl-C is asyncio.run's own cancellation; SIGTERM gets the same.
     asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, task.cancel)
-    return await stream(log, args.to, args.speed, args.from_s, args.loop, progress)
+    return await stream(log, args.to, args.speed, args.from_s, args.loop, progress, announce)
 
 
 def _stream_line(result: StreamResult, duration_s: float, speed: float) -> str:

@@ -51,25 +51,16 @@ class Report:
 
 def write_report(log_path: str | Path, directory: str | Path) -> Report:
     """Read the log, draw what it holds into `directory` (made if missing)."""
-    directory = Path(directory)
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ReportError(f"{directory}: cannot make the report folder ({exc.strerror})") from None
     size = Path(log_path).stat().st_size if Path(log_path).is_file() else 0
     with _bar(size, "reading", "B") as bar:
         log = load(log_path, REPORT_TYPES, progress=lambda done: bar.update(done - bar.n))
-    ls = extract(log.index, log.origins, log.timeline, log.vehicle)
-    # Ours: the vehicle commands a simulator's jets (a foreign log's vehicle drives servos).
-    ours = ls.get("HIL_ACTUATOR_CONTROLS") is not None
-    data = ReportData(
-        series=ls,
-        timeline=log.timeline,
-        marks=_marks(log, ls),
-        speed_setpoint=speed_setpoint(ls, log.vehicle, log.timeline, ours),
-        heading_setpoint=heading_setpoint(ls, log.vehicle, log.timeline, ours),
-        foreign=not ours,
-    )
+    directory = Path(directory)  # made once the log has proved readable
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        why = exc.strerror or exc
+        raise ReportError(f"{directory}: cannot make the report folder ({why})") from None
+    data = report_data(log)
     plots: dict[str, Path] = {}
     skipped: dict[str, str] = {}
     with _bar(len(PLOTS), "plotting", "plot") as bar:
@@ -92,6 +83,21 @@ def write_report(log_path: str | Path, directory: str | Path) -> Report:
     )
     _write(directory / HTML_NAME, lambda p: p.write_text(page, encoding="utf-8"))
     return Report(directory, summary, plots, skipped)
+
+
+def report_data(log: LoadedLog) -> ReportData:
+    """What the plots draw, from a log loaded with REPORT_TYPES decoded."""
+    ls = extract(log.index, log.origins, log.timeline, log.vehicle)
+    # Ours: the vehicle commands a simulator's jets (a foreign log's vehicle drives servos).
+    ours = ls.get("HIL_ACTUATOR_CONTROLS") is not None
+    return ReportData(
+        series=ls,
+        timeline=log.timeline,
+        marks=_marks(log, ls),
+        speed_setpoint=speed_setpoint(ls, log.vehicle, log.timeline, ours),
+        heading_setpoint=heading_setpoint(ls, log.vehicle, log.timeline, ours),
+        foreign=not ours,
+    )
 
 
 def _bar(total: int, desc: str, unit: str) -> tqdm[Any]:

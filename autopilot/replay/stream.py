@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TextIO
 
@@ -231,10 +232,16 @@ async def stream(
     from_s: float = 0.0,
     loop: bool = False,
     progress: ProgressLine | None = None,
+    on_open: Callable[[], None] | None = None,
 ) -> StreamResult:
-    """Open `url` (LinkError if it cannot be), stream the log, close the link."""
+    """Open `url` (LinkError if it cannot be), stream the log, close the link.
+
+    `on_open` runs once the link is open, before the first packet (to say what starts).
+    """
     link = await open_link(url)
     try:
+        if on_open is not None:
+            on_open()
         return await Streamer(log, link, speed, from_s, loop, progress).run()
     finally:
         link.close()
