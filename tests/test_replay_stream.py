@@ -13,6 +13,7 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -157,3 +158,38 @@ def test_ctrl_c_stops_a_looping_stream_cleanly(tmp_path: Path) -> None:
     stream = summary["stream"]
     assert isinstance(stream, dict) and stream["stopped"] is True
     assert "stopped:" in err.splitlines()[-1]
+
+
+def test_mavproxy_shows_the_replayed_vehicle(tmp_path: Path) -> None:
+    """The real MAVProxy as the ground station: it detects the vehicle, its mode, its texts."""
+    made = write_session(tmp_path / "session.tlog", duration_s=3.0)
+    port = free_udp_port()
+    mavproxy = Path(sys.executable).parent / "mavproxy.py"
+    station = subprocess.Popen(
+        [sys.executable, "-u", str(mavproxy), f"--master=udpin:127.0.0.1:{port}",
+         "--non-interactive", f"--state-basedir={tmp_path}"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    lines: list[str] = []
+    assert station.stdout is not None
+    reading = threading.Thread(target=lambda: lines.extend(station.stdout), daemon=True)
+    reading.start()
+
+    def wait_for(text: str) -> None:
+        deadline = time.monotonic() + 60.0
+        while not any(text in line for line in list(lines)):
+            assert time.monotonic() < deadline, f"MAVProxy never said {text!r}: {lines}"
+            time.sleep(0.05)
+
+    try:
+        wait_for("Waiting for heartbeat")
+        _finish(_replay(made.path, port, "--speed", "2"))
+        wait_for("AP: Armed")  # printed as it arrives; the stream may end first
+    finally:
+        station.terminate()
+        station.wait(timeout=20)
+        reading.join(timeout=5)
+    text = "".join(lines)
+    assert "Detected vehicle 1:1" in text
+    assert "Mode HOLD" in text
+    assert "AP: Armed" in text  # the vehicle's STATUSTEXT, streamed
