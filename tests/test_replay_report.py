@@ -115,5 +115,5 @@ def test_report_on_a_foreign_log_says_what_it_lacks(tmp_path: Path) -> None:
     # The plot says there is no setpoint instead of drawing an empty one.
     figure = PLOTS["speed_heading"](report_data(load(path, REPORT_TYPES)))
     assert not isinstance(figure, str)
-    notes = {t.get_text() for ax in figure.axes for t in ax.texts}
-    assert {"no speed setpoint in this log", "no heading setpoint in this log"} <= notes
+    notes = "; ".join(ax.get_title(loc="left") for ax in figure.axes)
+    assert "no speed setpoint in this log" in notes and "no heading setpoint" in notes

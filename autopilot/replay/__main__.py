@@ -196,12 +196,18 @@ def _print_summary(summary: dict[str, Any]) -> None:
         f"  vehicle {summary['vehicle']}, ground station(s) "
         f"{', '.join(summary['ground_stations']) or 'none'}"
     )
-    if summary["bad_data"] or summary["unknown_id"] or summary["truncated_tail_bytes"]:
-        print(
-            f"  skipped: {summary['bad_data']} stretch(es) of non-MAVLink bytes"
-            f" ({summary['bad_data_bytes']:,} bytes), {summary['unknown_id']} unknown message(s),"
-            f" a cut-short tail of {summary['truncated_tail_bytes']} bytes"
+    skipped = []
+    if summary["bad_data"]:
+        skipped.append(
+            f"{summary['bad_data']} stretch(es) of non-MAVLink bytes"
+            f" ({summary['bad_data_bytes']:,} bytes)"
         )
+    if summary["unknown_id"]:
+        skipped.append(f"{summary['unknown_id']} record(s) of unknown messages")
+    if summary["truncated_tail_bytes"]:
+        skipped.append(f"a last record cut short ({summary['truncated_tail_bytes']} bytes)")
+    if skipped:
+        print("  skipped: " + ", ".join(skipped))
     if summary["mavlink1"]:
         print(f"  {summary['mavlink1']} MAVLink 1 packet(s)")
     top = sorted(summary["types"].items(), key=lambda kv: -kv[1])[:12]

@@ -50,17 +50,18 @@ def _facts(summary: dict[str, Any]) -> list[tuple[str, str]]:
         heading = truth["heading_rms_deg"]
         rows.append(
             (
-                "estimate vs truth",
-                f"{truth['position_rms_m']} m RMS, heading {heading} deg RMS"
-                f" ({truth['samples']} samples against {truth['truth']})",
+                "the log's estimate vs truth",
+                f"position {truth['position_rms_m']:.3f} m RMS"
+                + ("" if heading is None else f", heading {heading:.2f}° RMS")
+                + f" ({truth['samples']} samples against {truth['truth']})",
             )
         )
     gps = summary.get("gps_vs_log_estimate")
     if gps:
         rows.append(
             (
-                "GPS vs estimate",
-                f"{gps['position_rms_m']} m RMS, median {gps['position_median_m']} m",
+                "GPS vs the log's estimate",
+                f"{gps['position_rms_m']:.2f} m RMS, median {gps['position_median_m']:.2f} m",
             )
         )
     return [(k, str(v)) for k, v in rows]

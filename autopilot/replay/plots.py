@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, MultipleLocator
 from matplotlib.transforms import blended_transform_factory
 
 from autopilot.replay.series import LogSeries, Series
@@ -27,13 +28,8 @@ from autopilot.replay.setpoints import Setpoint, wrap_deg
 from autopilot.replay.timeline import VEHICLE, Timeline
 
 WARNING = 4  # MAV_SEVERITY_WARNING: this and lower numbers are problems
-_NOTE: dict[str, Any] = {
-    "ha": "center",
-    "va": "center",
-    "fontsize": 10,
-    "color": "0.35",
-    "style": "italic",
-}
+MAX_UNWRAPPED_DEG = 450.0
+_NOTE: dict[str, Any] = {"fontsize": 9, "color": "0.35", "style": "italic"}
 
 
 @dataclass(frozen=True)
@@ -78,8 +74,10 @@ def _time_label(data: ReportData) -> str:
     return "time (s, vehicle clock)" if data.timeline.clock == VEHICLE else "time (s)"
 
 
-def _note(ax: Axes, text: str, y: float = 0.5) -> None:
-    ax.text(0.5, y, text, transform=ax.transAxes, **_NOTE)
+def _note(ax: Axes, text: str) -> None:
+    """What a panel lacks, said above it (clear of the data and of the event labels)."""
+    notes = ax.get_title(loc="left")
+    ax.set_title(f"{notes}; {text}" if notes else text, loc="left", **_NOTE)
 
 
 def _mark(ax: Axes, marks: Marks, labels: bool) -> None:
@@ -122,11 +120,13 @@ def _line(
     s: Series | Setpoint | None,
     key: str | None,
     label: str,
-    angle: bool = False,
+    angle: HeadingTrack | None = None,
+    angle_like: bool = False,
     **kw: object,
 ) -> bool:
-    """Draw one series if it has finite values; True when it did. An `angle` in degrees
-    0..360 is broken where it wraps, rather than drawn across the panel."""
+    """Draw one series if it has finite values; True when it did. An `angle_like` series
+    (degrees) is drawn on the turn of the `angle` track nearest to it when there is one,
+    and broken where it still jumps a half turn."""
     if s is None:
         return False
     if isinstance(s, Setpoint):
@@ -135,7 +135,9 @@ def _line(
         if key is None or not s.has(key):
             return False
         t, y = s.t_s, s[key]
-    if angle and len(y) > 1:
+    if angle is not None:
+        y = angle.nearest_turn(t, y)
+    if angle_like and len(y) > 1:
         wraps = np.flatnonzero(np.abs(np.diff(y)) > 180.0) + 1
         t = np.insert(t.astype(np.float64), wraps, np.nan)
         y = np.insert(y.astype(np.float64), wraps, np.nan)
@@ -240,6 +242,8 @@ def _reached_on_track(ax: Axes, data: ReportData, estimate: Series) -> None:
 def speed_heading(data: ReportData) -> Drawing:
     ls = data.series
     fig, (speed_ax, heading_ax) = _figure(2, "Speed and heading against their setpoints")
+    attitude = ls.get("ATTITUDE")
+    track = HeadingTrack.of(attitude)
     drew_speed = _line(speed_ax, ls.get("VFR_HUD"), "groundspeed_mps", "ground speed (VFR_HUD)")
     if not drew_speed:
         drew_speed = _line(
@@ -252,13 +256,15 @@ def speed_heading(data: ReportData) -> Drawing:
     truth = ls.get("HIL_STATE_QUATERNION")
     _line(speed_ax, truth, "speed_mps", "truth", color="0.2", alpha=0.4, lw=1.5)
     drew_heading = _line(
-        heading_ax, ls.get("ATTITUDE"), "heading_deg", "heading (ATTITUDE)", angle=True
+        heading_ax, attitude, "heading_deg", "heading (ATTITUDE)", angle=track, angle_like=True
     )
     _line(
         heading_ax,
         ls.get("GPS_RAW_INT"),
         "course_deg",
         "GPS course",
+        angle=track,
+        angle_like=True,
         ls="",
         marker=".",
         ms=1.5,
@@ -269,19 +275,55 @@ def speed_heading(data: ReportData) -> Drawing:
     if not _line(
         speed_ax, data.speed_setpoint, None, _label(data.speed_setpoint), color="k", lw=1.2, ls="--"
     ):
-        _note(speed_ax, "no speed setpoint in this log", 0.92)
+        _note(speed_ax, "no speed setpoint in this log")
     heading_ref = data.heading_setpoint
     _line(
-        heading_ax, heading_ref, None, _label(heading_ref), angle=True, color="k", lw=1.0, ls="--"
+        heading_ax,
+        heading_ref,
+        None,
+        _label(heading_ref),
+        angle=track,
+        angle_like=True,
+        color="k",
+        lw=1.0,
+        ls="--",
     )
     if heading_ref is None or not heading_ref.for_loops:
-        _note(heading_ax, "no heading setpoint in this log", 0.92)
+        _note(heading_ax, "no heading setpoint in this log")
     speed_ax.set_ylabel("speed (m/s)")
-    heading_ax.set_ylabel("heading (deg)")
-    heading_ax.set_ylim(0, 360)
-    heading_ax.set_yticks(range(0, 361, 90))
+    heading_ax.yaxis.set_major_locator(MultipleLocator(90.0))
+    if track is None:
+        heading_ax.set_ylabel("heading (deg)")
+        heading_ax.set_ylim(0.0, 360.0)
+    else:
+        heading_ax.set_ylabel("heading (deg, unwrapped)")
+        heading_ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v % 360:.0f}"))
     _finish([speed_ax, heading_ax], data)
     return fig
+
+
+@dataclass(frozen=True)
+class HeadingTrack:
+    """The heading unwrapped (359 -> 361, not 359 -> 1), for headings to be drawn along it."""
+
+    t_s: np.ndarray
+    deg: np.ndarray
+
+    @classmethod
+    def of(cls, s: Series | None) -> HeadingTrack | None:
+        """The track, when unwrapping keeps it within a turn and a quarter (a square, a
+        leg and back); a log that circles round and round is drawn 0..360 instead."""
+        if s is None or not s.has("heading_deg"):
+            return None
+        ok = np.isfinite(s["heading_deg"])
+        deg = np.degrees(np.unwrap(np.radians(s["heading_deg"][ok])))
+        if np.ptp(deg) > MAX_UNWRAPPED_DEG:
+            return None
+        return cls(s.t_s[ok], deg)
+
+    def nearest_turn(self, t_s: np.ndarray, deg: np.ndarray) -> np.ndarray:
+        near = np.interp(t_s, self.t_s, self.deg)
+        return deg + 360.0 * np.round((near - deg) / 360.0)
 
 
 def _label(setpoint: Setpoint | None) -> str:
@@ -375,7 +417,7 @@ def estimator(data: ReportData) -> Drawing:
 
         def accuracy(ax: Axes) -> None:
             if not _line(ax, std, "pos_horiz_std_m", f"estimate std ({std.name if std else ''})"):
-                _note(ax, "the estimate's position std is not in this log", 0.9)
+                _note(ax, "the estimate's position std is not in this log")
             _line(ax, gps, "eph_m", "GPS eph (GPS_RAW_INT)", alpha=0.6, lw=0.8)
             ax.set_ylabel("horizontal (m)")
             ax.set_ylim(bottom=0.0)
