@@ -42,6 +42,8 @@ def test_junk_stretches_mavlink1_unknown_ids_and_a_cut_short_tail_are_counted_ex
     unknown[7:10] = (0x00, 0xFF, 0xFF)  # message id 0xFFFF00: no dialect has it
     corrupted = bytearray(good[2])
     corrupted[-1] ^= 0xFF  # a CRC that does not match
+    too_long = bytearray(good[3])
+    too_long[1] = 255  # a payload length past the end of the file
     t = UNIX_BASE_USEC
     console = b"Init ArduRover V4.7.0-dev\n"  # a simulator's text, logged one byte a record
     junk_records = b"".join(record(t + i, bytes([c])) for i, c in enumerate(console))
@@ -55,6 +57,9 @@ def test_junk_stretches_mavlink1_unknown_ids_and_a_cut_short_tail_are_counted_ex
         *(record(t + 520_000 + 10_000 * k, p) for k, p in enumerate(good[40:80])),
         record(t + 990_000, bytes(corrupted)),  # stretch 3: a record whose CRC is wrong
         *(record(t + 1_000_000 + 10_000 * k, p) for k, p in enumerate(good[80:])),
+        record(t + 1_500_000, bytes(too_long)),  # stretch 4: claims more than the file holds
+        record(t + 1_600_000, good[0]),
+        record(t + 1_700_000, good[1]),  # ...but good records follow: it is no cut tail
     ]
     tail = record(t + 2_000_000, good[0])[:-5]  # the logger killed mid-record
     path = tmp_path / "junk.tlog"
@@ -63,13 +68,15 @@ def test_junk_stretches_mavlink1_unknown_ids_and_a_cut_short_tail_are_counted_ex
     reader = TlogReader(path)
     got = list(reader)
     stats = reader.stats
-    assert [bytes(raw.buf) for _t, raw in got] == [*good[:40], v1, *good[40:]]
+    assert [bytes(raw.buf) for _t, raw in got] == [*good[:40], v1, *good[40:], *good[:2]]
     assert got[0][0] == t and got[40][0] == t + 500_000
-    assert stats.records == 101
+    assert stats.records == 103
     assert stats.mavlink1 == 1
     assert stats.unknown_id == 1
-    assert stats.bad_data == 3
-    assert stats.bad_data_bytes == len(junk_records) + len(raw_noise) + 8 + len(corrupted)
+    assert stats.bad_data == 4
+    assert stats.bad_data_bytes == (
+        len(junk_records) + len(raw_noise) + 8 + len(corrupted) + 8 + len(too_long)
+    )
     assert stats.truncated_tail_bytes == len(tail)
     assert any("cut short" in note for note in stats.notes)
 
@@ -79,9 +86,9 @@ def test_junk_stretches_mavlink1_unknown_ids_and_a_cut_short_tail_are_counted_ex
     assert att.get_srcSystem() == 1 and att.get_header().mlen == v1[1]
     # Lazily: only the types asked for become objects.
     beats = list(reader.messages({"HEARTBEAT"}))
-    assert len(beats) == 50 and {m.get_type() for _t, m in beats} == {"HEARTBEAT"}
+    assert len(beats) == 51 and {m.get_type() for _t, m in beats} == {"HEARTBEAT"}
     # The counters are those of the latest pass, not a sum.
-    assert reader.stats.records == 101
+    assert reader.stats.records == 103
 
 
 def test_index_reads_clocks_from_payloads_and_origins_tell_the_parties_apart(

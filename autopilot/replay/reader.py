@@ -202,6 +202,7 @@ def _records(data: mmap.mmap, stats: ReadStats) -> Iterator[tuple[int, RawPacket
                         if mlen != size:
                             # MAVLink 2 drops trailing zeros; a newer dialect may add fields.
                             payload = payload[:size] if mlen > size else payload.ljust(size, b"\0")
+                        stats.records += 1
                         yield (
                             last_stamp,
                             RawPacket(
@@ -214,7 +215,6 @@ def _records(data: mmap.mmap, stats: ReadStats) -> Iterator[tuple[int, RawPacket
                                 bool(iflags),
                             ),
                         )
-                        stats.records += 1
                         i = end
                         continue
             # Everything else (MAVLink 1, an unknown id, bad bytes, the end) is rare.
@@ -231,8 +231,8 @@ def _records(data: mmap.mmap, stats: ReadStats) -> Iterator[tuple[int, RawPacket
                 stats.unknown_id += 1
                 stats.note_once("unknown_id", f"byte {i}: a record of an unknown message, skipped")
                 i = end
-            elif kind == _TRUNCATED:
-                _truncated(stats, i, n)
+            elif kind == _TRUNCATED and _resync(data, i + 1, n, last_stamp, good_only=True) == n:
+                _truncated(stats, i, n)  # nothing good after it: the logger stopped mid-record
                 break
             else:
                 i = _skip_bad_stretch(data, i, n, last_stamp, stats)
@@ -253,8 +253,11 @@ def _skip_bad_stretch(
     return end
 
 
-def _resync(data: mmap.mmap, start: int, n: int, last_stamp: int | None) -> int:
-    """The offset of the next good (or cut-short last) record at or after `start`, else n."""
+def _resync(
+    data: mmap.mmap, start: int, n: int, last_stamp: int | None, good_only: bool = False
+) -> int:
+    """The offset of the next good (or, unless `good_only`, cut-short last) record at or
+    after `start`, else n."""
     search = start + STAMP_LEN
     next_v2 = data.find(b"\xfd", search)
     next_v1 = data.find(b"\xfe", search)
@@ -267,7 +270,7 @@ def _resync(data: mmap.mmap, start: int, n: int, last_stamp: int | None) -> int:
         if not _plausible(STAMP.unpack_from(data, i)[0], last_stamp):
             continue
         kind, _end = _frame(data, i, n)
-        if kind in (_GOOD, _GOOD_V2, _TRUNCATED):
+        if kind in (_GOOD, _GOOD_V2) or (kind == _TRUNCATED and not good_only):
             return i
     return n
 

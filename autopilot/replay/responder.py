@@ -21,6 +21,7 @@ Pure: messages in, messages out, time as an argument; the shell sends them.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -156,7 +157,7 @@ class Responder:
     def _command(self, msg: MAVLinkMessage, _now: float) -> list[MAVLinkMessage]:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if msg.command == _REQUEST_MESSAGE:
-            wanted = _NAMES_BY_ID.get(int(msg.param1)) if msg.param1 == msg.param1 else None
+            wanted = _NAMES_BY_ID.get(int(msg.param1)) if math.isfinite(msg.param1) else None
         else:
             wanted = _SENDS_MESSAGE.get(msg.command)
         if wanted is not None or msg.command == _REQUEST_MESSAGE:
