@@ -48,17 +48,24 @@ class MadeLog:
 
 
 def write_session(
-    path: Path, duration_s: float = 6.0, compress: float = 1.0, start_s: float = 0.0
+    path: Path,
+    duration_s: float = 6.0,
+    compress: float = 1.0,
+    start_s: float = 0.0,
+    sim_compid: int = 1,
 ) -> MadeLog:
     """A vehicle (1/1) talking to a ground station (255/190) and a simulator (HIL on 1/1).
 
     The vehicle: HEARTBEAT at 2 Hz, ATTITUDE at 20 Hz (time_boot_ms = its clock),
     GLOBAL_POSITION_INT at 4 Hz, a STATUSTEXT. The station: HEARTBEAT at 1 Hz, a
     PARAM_SET, a mission upload, an arm command; the vehicle's replies to those.
-    The simulator link: HIL_SENSOR and HIL_ACTUATOR_CONTROLS at 20 Hz. Record stamps
-    run `compress` times slower than the vehicle clock (a sped-up simulation).
+    The simulator link: HIL_SENSOR (from `sim_compid`: 1 in older logs of ours, where
+    the simulator shared the autopilot's ids, 51 since) and HIL_ACTUATOR_CONTROLS at
+    20 Hz. Record stamps run `compress` times slower than the vehicle clock (a sped-up
+    simulation).
     """
     vehicle, station = Encoder(1, 1), Encoder(255, 190)
+    simulator = vehicle if sim_compid == 1 else Encoder(1, sim_compid)
     events: list[tuple[float, bytes]] = []
 
     def at(t_s: float, data: bytes) -> None:
@@ -68,7 +75,8 @@ def write_session(
     for i in range(steps + 1):
         t = i * 0.05
         boot_ms = round((start_s + t) * 1000)
-        at(t, vehicle.encode(mav.MAVLink_hil_sensor_message(boot_ms * 1000, *[0.0] * 13, 7, 0)))
+        sensor = mav.MAVLink_hil_sensor_message(boot_ms * 1000, *[0.0] * 13, 7, 0)
+        at(t, simulator.encode(sensor))
         at(t, vehicle.encode(mav.MAVLink_attitude_message(boot_ms, 0.0, 0.0, 0.1 * t, 0, 0, 0)))
         at(
             t,

@@ -91,14 +91,16 @@ def test_junk_stretches_mavlink1_unknown_ids_and_a_cut_short_tail_are_counted_ex
     assert reader.stats.records == 103
 
 
+@pytest.mark.parametrize("sim_compid", [1, 51], ids=["simulator_on_1_1", "simulator_on_1_51"])
 def test_index_reads_clocks_from_payloads_and_origins_tell_the_parties_apart(
-    tmp_path: Path,
+    tmp_path: Path, sim_compid: int
 ) -> None:
-    made = write_session(tmp_path / "session.tlog")
+    made = write_session(tmp_path / "session.tlog", sim_compid=sim_compid)
     log = load(made.path)
     index, origins = log.index, log.origins
     assert source_name(origins.vehicle) == "1/1"
     assert [source_name(s) for s in origins.ground_stations] == ["255/190"]
+    assert [source_name(s) for s in origins.simulators] == ([] if sim_compid == 1 else ["1/51"])
     names = [decode(raw).get_type() for _t, raw in index.reader]
     sent = {n for n, keep in zip(names, origins.to_ground_station, strict=True) if keep}
     assert sent == made.vehicle_types

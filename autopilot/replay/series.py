@@ -4,8 +4,9 @@ Each `Series` is one message type's fields over the log's timeline, with the
 values MAVLink marks unknown (UINT16_MAX, a position of 0, 0, a fix below 2D)
 and anything non-finite turned into NaN, so a plot shows a gap rather than a
 spike. Only the vehicle's own messages are taken (a ground station's are not
-the vehicle's state); ground truth (SIMSTATE, HIL_STATE_QUATERNION) is taken
-from whichever non-ground-station source sent it.
+the vehicle's state); sensor messages (RPM, HIL_GPS) also from our simulator's
+component, and ground truth (SIMSTATE, HIL_STATE_QUATERNION) from whichever
+non-ground-station source sent it.
 
 Positions go into a local north-east frame around home (the vehicle's
 HOME_POSITION, else the mission's item 0, else the first position), with
@@ -53,6 +54,8 @@ TELEMETRY_TYPES = (
     "MISSION_ITEM_REACHED",
 )
 TRUTH_TYPES = ("SIMSTATE", "HIL_STATE_QUATERNION")
+# Measurements the vehicle reports, or our simulator sends it (its own component since 2026).
+SENSOR_TYPES = ("RPM", "HIL_GPS")
 REPORT_TYPES = tuple(dict.fromkeys(LOGGED_TYPES + TELEMETRY_TYPES + TRUTH_TYPES))
 UINT16_UNKNOWN = 65535
 _NAV_COMMANDS_END = 100  # MAV_CMD_NAV_* are numbered 16..95
@@ -252,10 +255,13 @@ def extract(
     t = timeline.t_s
     own = vehicle.sysid << 8 | vehicle.compid
     stations = set(origins.ground_stations)
+    sensors = {own, *origins.simulators}
     series: dict[str, Series] = {}
     for name, extractor in _EXTRACTORS.items():
         if name in TRUTH_TYPES:
             pairs = [(k, m) for k, m in index.of(name) if _source(m) not in stations]
+        elif name in SENSOR_TYPES:
+            pairs = [(k, m) for k, m in index.of(name) if _source(m) in sensors]
         else:
             pairs = [(k, m) for k, m in index.of(name) if _source(m) == own]
         if not pairs:
