@@ -145,7 +145,9 @@ def _stream(log: LoadedLog, args: argparse.Namespace) -> dict[str, Any]:
     def announce() -> None:
         # On stderr, with --json too: stdout holds only the JSON.
         print(f"streaming {log.path.name} to {args.to}: {log.timeline.reason}", file=sys.stderr)
-        if not log.vehicle.modes:
+        if not log.origins.to_ground_station.any():
+            print("  nothing in this log is the vehicle's own to send", file=sys.stderr)
+        elif not log.vehicle.modes:
             print(
                 "  the log has no HEARTBEAT of a vehicle: a ground station will not show it",
                 file=sys.stderr,

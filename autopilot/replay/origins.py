@@ -157,7 +157,8 @@ def classify(index: LogIndex) -> Origins:
         | (np.isin(sources, shared) & (index.msgids == _RPM))
     )
     replies = ~from_gcs & ~sim & np.isin(index.msgids, _REPLY_IDS)
-    requests = ~from_gcs & ~sim & (sources != vehicle) & np.isin(index.msgids, _REQUEST_IDS)
+    others = np.ones(len(sources), dtype=bool) if vehicle is None else sources != vehicle
+    requests = ~from_gcs & ~sim & others & np.isin(index.msgids, _REQUEST_IDS)
     return Origins(
         vehicle=vehicle,
         ground_stations=tuple(sorted(gcs)),

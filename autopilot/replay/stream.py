@@ -170,10 +170,11 @@ class Streamer:
 
     async def _stream(self) -> None:
         while True:
+            sent_before = self.result.sent
             await self._one_pass()
             self.result.passes += 1
-            if not self.loop:
-                return
+            if not self.loop or self.result.sent == sent_before:
+                return  # looping over nothing to send would only spin
 
     async def _one_pass(self) -> None:
         loop = asyncio.get_running_loop()
