@@ -5,6 +5,7 @@ Also the index, who is who in a log, and which clock paces it. About 0.5 s.
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import pytest
@@ -13,11 +14,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from replay_logs import UNIX_BASE_USEC, record, write_session
 
 from autopilot.replay import LogError, TlogReader, decode
-from autopilot.replay.index import NO_TIME, index_log
+from autopilot.replay.index import BOOT_MS_OFFSETS, BOOT_USEC_OFFSETS, NO_TIME, index_log
 from autopilot.replay.load import load
 from autopilot.replay.origins import classify, source_name
 from autopilot.replay.timeline import MAX_GAP_S, RECORDS, VEHICLE, build
-from drivers.mavlink import Encoder
+from drivers.mavlink import SPECS, Encoder, RawPacket
 
 
 def _v1_packet(msg: object) -> bytes:
@@ -181,3 +182,19 @@ def test_hostile_time_fields_stay_inside_the_arrays(tmp_path: Path) -> None:
     # uint64's largest value is what a sender without a clock fills in: no time.
     assert index.boot_usec.tolist() == [NO_TIME, 1 << 62]  # past int64: clamped, not wrapped
     assert (index.stamps_usec >= 0).all()
+
+
+def test_clock_fields_are_read_where_pymavlink_reads_them() -> None:
+    """Every message with time_boot_ms (and the listed time_usec ones): the offset the index
+    reads from agrees with pymavlink's own decoding of the same payload."""
+    checked = 0
+    for table, name, value in ((BOOT_MS_OFFSETS, "time_boot_ms", 123_456_789),
+                               (BOOT_USEC_OFFSETS, "time_usec", 2**40 + 7)):  # fmt: skip
+        for msgid, offset in table.items():
+            spec = SPECS[msgid]
+            payload = bytearray(spec.payload.size)
+            struct.pack_into("<Q" if name == "time_usec" else "<I", payload, offset, value)
+            raw = RawPacket(spec, 0, 1, 1, bytes(payload), b"\xfd" + bytes(11), False)
+            assert getattr(spec.msg_class(*spec.unpack_args(raw.payload)), name) == value
+            checked += 1
+    assert checked > 40

@@ -56,8 +56,8 @@ def _offsets(field_name: str, names: Collection[str] | None = None) -> dict[int,
     return table
 
 
-_BOOT_MS_AT = _offsets("time_boot_ms")
-_BOOT_USEC_AT = _offsets("time_usec", BOOT_USEC_MESSAGES)
+BOOT_MS_OFFSETS = _offsets("time_boot_ms")
+BOOT_USEC_OFFSETS = _offsets("time_usec", BOOT_USEC_MESSAGES)
 _U32 = struct.Struct("<I").unpack_from
 _U64 = struct.Struct("<Q").unpack_from
 _MAX_USEC = 1 << 62  # beyond any real time; keeps hostile uint64 values inside int64
@@ -115,7 +115,7 @@ def index_log(
     sources: list[int] = []
     boot_ms: list[int] = []
     boot_usec: list[int] = []
-    boot_ms_at, boot_usec_at, u32, u64 = _BOOT_MS_AT, _BOOT_USEC_AT, _U32, _U64
+    boot_ms_at, boot_usec_at, u32, u64 = BOOT_MS_OFFSETS, BOOT_USEC_OFFSETS, _U32, _U64
     done = 0
     for k, (stamp, raw) in enumerate(reader):
         msgid = raw.spec.msgid

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from operator import attrgetter
 
 import numpy as np
@@ -91,7 +91,6 @@ class LogSeries:
     mission_ne: np.ndarray  # (n, 2) north, east of the mission's positional items
     mission_seqs: list[int]
     mission_speed_mps: dict[int, float]  # speed in force when heading for seq
-    notes: list[str] = field(default_factory=list)
 
     def get(self, name: str) -> Series | None:
         s = self.series.get(name)
@@ -297,8 +296,7 @@ def _place(out: LogSeries, vehicle: LoggedVehicle) -> None:
                 out.origin_from = f"the first {name}"
                 break
     if out.origin is None:
-        out.notes.append("no position in this log: no track")
-        return
+        return  # no position in this log: the track says so
     lat0, lon0 = out.origin
     for s in out.series.values():
         if "lat_deg" in s.values:
