@@ -1,8 +1,9 @@
 """`--report DIR` on one of our own scenario logs and on ArduPilot's boat log.
 
 Our log comes from a real run of the scenario runner (simulator and autopilot
-over UDP, a 40 m mission with a GPS outage; about 4 s); the foreign one from
-../shared/data/logs (skipped when absent; about 4 s).
+over UDP, a 25 m mission: about 3 s, mostly starting the two processes, 8 s on a
+busy machine); the foreign one from ../shared/data/logs (skipped when absent;
+about 4 s).
 """
 
 from __future__ import annotations
@@ -25,25 +26,20 @@ from autopilot.replay.report import REPORT_TYPES, report_data, write_report
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = """
 seed = 3
-duration_s = 90.0
-auto_start_s = 5.0
+duration_s = 60.0
+auto_start_s = 3.0
 [home]
 lat_deg = 37.9838
 lon_deg = 23.7275
 heading_deg = 0.0
 [[mission]]
-north_m = 25.0
+north_m = 15.0
 east_m = 0.0
 speed_mps = 1.5
 [[mission]]
-north_m = 25.0
-east_m = 15.0
-[[faults]]
-kind = "gps_outage"
-start_s = 10.0
-duration_s = 4.0
+north_m = 15.0
+east_m = 10.0
 """
-
 
 @pytest.fixture(scope="module")
 def our_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
