@@ -41,6 +41,7 @@ north_m = 15.0
 east_m = 10.0
 """
 
+
 @pytest.fixture(scope="module")
 def our_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     work = tmp_path_factory.mktemp("scenario")

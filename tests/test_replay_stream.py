@@ -199,3 +199,36 @@ def test_mavproxy_shows_the_replayed_vehicle(tmp_path: Path) -> None:
     assert "Detected vehicle 1:1" in text
     assert "Mode HOLD" in text
     assert "AP: Armed" in text  # the vehicle's STATUSTEXT, streamed
+
+
+def test_a_listening_tcp_url_starts_when_the_station_connects(tmp_path: Path) -> None:
+    made = write_session(tmp_path / "session.tlog", duration_s=2.0)
+    port = free_udp_port()  # free for UDP, and as good a guess as any for TCP
+    process = subprocess.Popen(
+        [sys.executable, "-m", "autopilot.replay", str(made.path), "--to",
+         f"tcpin:127.0.0.1:{port}", "--speed", "4", "--json"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 30.0
+    while True:  # connect once the replay listens (it has read the log by then)
+        try:
+            conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", retries=0)
+            break
+        except OSError:
+            assert time.monotonic() < deadline and process.poll() is None, "no listener"
+            time.sleep(0.1)
+    got = []
+    try:
+        while time.monotonic() < deadline:
+            msg = conn.recv_match(blocking=True, timeout=0.2)
+            if msg is None and process.poll() is not None:
+                break
+            if msg is not None:
+                got.append(msg)
+    finally:
+        conn.close()
+    summary, err = _finish(process)
+    assert "waiting for a ground station" in err
+    attitudes = [m.time_boot_ms for m in got if m.get_type() == "ATTITUDE"]
+    assert attitudes[0] == 0 and attitudes[-1] == 2000  # the whole log, from its start
+    assert summary["stream"]["link_dropped"] == 0  # type: ignore[index]

@@ -61,7 +61,11 @@ def build_parser() -> ArgumentParser:
         "(udpout:127.0.0.1:14550 reaches QGroundControl, MAVProxy and Mission Planner on "
         "their default port; also udpin:, tcp:, tcpin:, DEVICE:BAUD). The recorded ground "
         "station's own packets and the simulator's link are left out; the station's requests "
-        "are answered from the log (parameters, mission), changes refused. Ctrl-C stops",
+        "are answered from the log (parameters, mission), changes refused. Paced by the "
+        "vehicle's own clock (time_boot_ms) when the record stamps are compressed (a sped-up "
+        "simulation). On a listening URL it starts when a station is there (tcpin: a client "
+        "connects; udpin: a peer is heard). "
+        "Ctrl-C stops",
     )
     parser.add_argument(
         "--speed",
@@ -145,6 +149,8 @@ def _stream(log: LoadedLog, args: argparse.Namespace) -> dict[str, Any]:
     def announce() -> None:
         # On stderr, with --json too: stdout holds only the JSON.
         print(f"streaming {log.path.name} to {args.to}: {log.timeline.reason}", file=sys.stderr)
+        if parse_url(args.to).listening:
+            print(f"  waiting for a ground station on {args.to}", file=sys.stderr)
         if not log.origins.to_ground_station.any():
             print("  nothing in this log is the vehicle's own to send", file=sys.stderr)
         elif not log.vehicle.modes:

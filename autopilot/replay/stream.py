@@ -10,14 +10,17 @@ link loss to the ground station); signed packets keep theirs, as the signature
 covers it.
 
 Meanwhile whatever the ground station sends is parsed and answered by the
-`Responder`, as the vehicle. Cancellation (Ctrl-C, SIGTERM) ends the stream
-between two packets and closes the link; `stream` then returns normally with
-`stopped` set and the position it reached.
+`Responder`, as the vehicle. On a listening URL the stream starts when a station
+is there: a TCP client connected (tcpin:), a UDP peer heard (udpin:).
+
+Cancellation (Ctrl-C, SIGTERM) ends the stream between two packets and closes the
+link; `stream` then returns normally with `stopped` set and the position it reached.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import sys
 import time
 from collections.abc import Callable
@@ -36,6 +39,7 @@ _YIELD_EVERY = 256  # packets sent back to back before the responder gets a turn
 _EARLY_S = 0.0005  # a packet due this soon goes now rather than after a sleep
 _REPLY_BURST = 32  # replies sent back to back (a parameter list is paced: ~10,000 per second)
 _REPLY_PAUSE_S = 0.003
+_STATION_POLL_S = 0.05
 
 
 @dataclass
@@ -123,6 +127,7 @@ class Streamer:
         self.result = StreamResult()
         self.responder = Responder(log.vehicle)
         self._encoders: dict[int, Encoder] = {}
+        self._heard = asyncio.Event()  # a station has spoken
         vehicle = log.vehicle
         self._vehicle_source = vehicle.sysid << 8 | vehicle.compid
 
@@ -169,12 +174,23 @@ class Streamer:
         return self.result
 
     async def _stream(self) -> None:
+        if self.link.url.listening:
+            await self._wait_for_station()
         while True:
             sent_before = self.result.sent
             await self._one_pass()
             self.result.passes += 1
             if not self.loop or self.result.sent == sent_before:
                 return  # looping over nothing to send would only spin
+
+    async def _wait_for_station(self) -> None:
+        """Until a TCP client connects or a UDP peer speaks: the log starts for a station,
+        not for an empty port (a ground station sends heartbeats from the start)."""
+        link = self.link
+        # UDP and TCP links list their peers (not part of the Link contract, hence getattr).
+        while not (self._heard.is_set() or getattr(link, "peers", None)):
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._heard.wait(), _STATION_POLL_S)
 
     async def _one_pass(self) -> None:
         loop = asyncio.get_running_loop()
@@ -215,6 +231,7 @@ class Streamer:
             if got is None:
                 continue
             data, peer = got
+            self._heard.set()
             parser = parsers.get(peer)
             if parser is None:
                 parser = parsers[peer] = Parser(stream=link.stream)
