@@ -12,9 +12,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from autopilot.gcs.mission_protocol import decode_item
 from autopilot.gcs.wire import char_field
-from autopilot.mission_items import MISSION_TYPE_MISSION, MissionItem
+from autopilot.mission_items import GLOBAL_FRAMES, MISSION_TYPE_MISSION, MissionItem
 from autopilot.replay.index import LogIndex
 from drivers.mavlink import MAVLinkMessage
 
@@ -145,11 +144,43 @@ def _missions(index: LogIndex, out: LoggedVehicle) -> None:
             if count == 0:
                 out.missions.append(Mission(k, ()))
         elif count and 0 <= msg.seq < count:
-            try:
-                items[int(msg.seq)] = decode_item(msg)
-            except (TypeError, ValueError):
+            item = logged_item(msg)
+            if item is None:
                 out.refuse("mission_item")
                 continue
+            items[item.seq] = item
             if len(items) == count:
                 out.missions.append(Mission(k, tuple(items[s] for s in range(count))))
                 count, items = 0, {}
+
+
+_INT32 = 2**31
+
+
+def logged_item(msg: MAVLinkMessage) -> MissionItem | None:
+    """A logged MISSION_ITEM_INT or MISSION_ITEM as it was, whatever its command (a log's
+    mission need not be one our vehicle would fly); None if its place is not a number
+    that can be sent again (non-finite, off the globe, past int32)."""
+    x, y = float(msg.x), float(msg.y)
+    frame = int(msg.frame)
+    if msg.get_type() == "MISSION_ITEM_INT" and frame in GLOBAL_FRAMES:
+        x, y = x / 1e7, y / 1e7
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return None
+    if frame in GLOBAL_FRAMES and not (abs(x) <= 90.0 and abs(y) <= 180.0):
+        return None
+    if frame not in GLOBAL_FRAMES and not (abs(x) < _INT32 and abs(y) < _INT32):
+        return None
+    return MissionItem(
+        seq=int(msg.seq),
+        command=int(msg.command),
+        frame=frame,
+        param1=float(msg.param1),
+        param2=float(msg.param2),
+        param3=float(msg.param3),
+        param4=float(msg.param4),
+        lat_deg=x,
+        lon_deg=y,
+        alt_m=float(msg.z),
+        autocontinue=bool(msg.autocontinue),
+    )

@@ -169,10 +169,8 @@ class Responder:
         return [denied, *self._say_once(READ_ONLY)]
 
     def _ftp(self, msg: MAVLinkMessage, _now: float) -> list[MAVLinkMessage]:
-        try:
-            return [ftp.reply(msg)]
-        except ValueError:
-            return []
+        payload = bytes(msg.payload)  # the parser pads it to its full 251 bytes
+        return [ftp.reply(payload, (msg.get_srcSystem(), msg.get_srcComponent()))]
 
     def _timesync(self, msg: MAVLinkMessage, now_s: float) -> list[MAVLinkMessage]:
         if msg.tc1 != 0:
