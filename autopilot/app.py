@@ -1,9 +1,10 @@
-"""The autopilot process: one asyncio TaskGroup around the `ControlRunner`.
+"""The autopilot process: one asyncio TaskGroup around a `VehicleHost`.
 
-The process is a host of the runner (autopilot/runner.py) and nothing more: it
-opens the links, the sample sources and the actuator sinks the config names,
-hands every batch of samples to the runner, and carries the vehicle's messages
-and telemetry to the ground stations.
+The process is the I/O around the vehicle's host (autopilot/host.py: the vehicle,
+its control runner, its ground-station server) and nothing more: it opens the
+links, the sample sources and the actuator sinks the config names, hands every
+batch of samples and every ground station's message to the host, and sends what
+it returns.
 
 Time. With the simulator as the sensor source the vehicle clock is the
 simulator's `time_usec`: each frame moves it and the ticks due run after the
@@ -30,13 +31,12 @@ from pathlib import Path
 
 from autopilot.clock import MonotonicClock, SteppedClock
 from autopilot.config import AutopilotConfig, SensorSpec
-from autopilot.gcs.server import GcsServer
-from autopilot.guidance.events import WaypointReached
+from autopilot.gcs.server import Message
+from autopilot.host import VehicleHost
 from autopilot.links import MavLink
 from autopilot.params import Params
-from autopilot.runner import ControlRunner, Tick
 from autopilot.tlog import TlogWriter
-from autopilot.vehicle import SEVERITY_WARNING, Vehicle
+from autopilot.vehicle import SEVERITY_WARNING
 from drivers.fc import FcConnection, FcSource, ServoSink
 from drivers.fc.source import BOOKKEEPING as FC_BOOKKEEPING
 from drivers.hil_link import HilSink, HilSource
@@ -70,22 +70,13 @@ class Autopilot:
         self.config = config
         self.params = params
         self.clock = SteppedClock()
-        self.vehicle = Vehicle(params, config.estimator)
-        links = config.links
-        self.runner = ControlRunner(
-            self.vehicle,
-            params,
-            lockstep=links.lockstep,
-            routes=dict(config.routes),
-            tick_timer=time.perf_counter,
-            clock=self.clock,
+        self.host = VehicleHost(
+            config, params, clock=self.clock, tick_timer=time.perf_counter, on_say=self._print
         )
-        self.runner.on_tick.append(self._on_tick)
+        self.vehicle = self.host.vehicle
+        self.runner = self.host.runner
+        self.gcs = self.host.gcs
         self.sysid = int(params["SYSID_THISMAV"])
-        # The ground stations are ticked after every simulator frame (30 ms) or, on hardware,
-        # every control tick: no stream can go faster than that.
-        period = 0.03 if any(s.kind == "hil" for s in config.sensors) else params["CTRL_TS"]
-        self.gcs = GcsServer(self.vehicle, params, sysid=self.sysid, telemetry_period_s=period)
         self.encoders = [Encoder(self.sysid, COMPID_AUTOPILOT) for _ in range(2)]
         self.gcs_encoder, self.sim_encoder = self.encoders
         stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -103,7 +94,6 @@ class Autopilot:
         self._said_waiting = False
         self._wall = MonotonicClock()
         self._free_run_from_usec = 0
-        self._state_changed = True  # the vehicle changed since the last GCS tick
         self._closed = False
         params.observe(self._on_param)
 
@@ -126,7 +116,7 @@ class Autopilot:
             self.gcs_links.append(
                 MavLink(f"gcs{index}", link, self.gcs_encoder, self.tlog.write, budget)
             )
-            self.gcs.add_link(index, self._now_s())
+            self.host.add_gcs_link(index)
         for spec in self.config.sensors:
             await self._open_source(spec)
         if links.actuators == "hil" and self.hil is None:
@@ -238,7 +228,7 @@ class Autopilot:
             source.close()
         for link in self._links:
             link.close()
-        self.runner.close()
+        self.host.close()
         self.tlog.close()
 
     def summary(self) -> dict[str, object]:
@@ -304,15 +294,9 @@ class Autopilot:
 
     def after_delivery(self) -> None:
         """Work a source's peer need not wait for: it runs after the source has answered."""
-        self._flush_vehicle_messages()
-        if self._state_changed or self._now_s() >= self.gcs.quiet_until():
-            self._gcs_tick()
-
-    def _on_tick(self, tick: Tick) -> None:
-        self._state_changed |= tick.changed or bool(tick.events)
-        for event in tick.events:
-            if isinstance(event, WaypointReached):
-                self.gcs.mission_item_reached(event.seq)
+        if self.host.due():
+            self._drain_events()  # the links', sources' and sinks' lines go out with it
+        self._send_outgoing(self.host.outgoing())
 
     async def _free_run(self) -> None:
         """Hardware: the vehicle clock is the monotonic clock and the tick runs every CTRL_TS,
@@ -379,30 +363,23 @@ class Autopilot:
         return self.clock.now_usec() / 1e6
 
     async def _gcs_rx(self, index: int, link: MavLink) -> None:
+        host = self.host
         while True:
             received = await link.receive()
             if received is None:
                 return
             messages, _peer = received
-            now = self._now_s()
-            replies = []
-            for msg in messages:
-                # The server decides whose heartbeats keep the ground-station failsafe quiet.
-                replies += self.gcs.on_message(index, msg, now)
+            replies = host.receive(index, messages)
             if replies:
                 link.send_all(replies)  # one datagram for a datagram's worth of answers
             for note in self.gcs.take_notes():
                 print(f"python -m autopilot: {note}", file=sys.stderr, flush=True)
-            if self.vehicle.take_changed():
+            if host.changed_by_request():
                 # Mode or arming changed by this request: the heartbeat goes out now,
                 # even while the simulator holds still.
                 self._gcs_tick()
             else:
-                self._flush_vehicle_messages()
-
-    def _flush_vehicle_messages(self) -> None:
-        for message in self.vehicle.drain_messages():
-            self._say(message.severity, message.text)
+                host.flush_messages()
 
     def _drain_events(self) -> None:
         """One-line reports of the links, sources and sinks, to the ground stations too."""
@@ -413,18 +390,18 @@ class Autopilot:
         ]
         for owner in owners:
             for line in owner.take_events():
-                self._say(SEVERITY_WARNING, line)
+                self.host.say(SEVERITY_WARNING, line)
 
-    def _say(self, severity: int, text: str) -> None:
-        """A STATUSTEXT to every ground station, and the same line on stderr, on vehicle time."""
-        print(f"[{self.clock.now_usec() / 1e6:9.3f} s] {text}", file=sys.stderr, flush=True)
-        self.gcs.say(severity, text)
+    def _print(self, time_usec: int, _severity: int, text: str) -> None:
+        """Every line the vehicle says, on stderr too, on vehicle time."""
+        print(f"[{time_usec / 1e6:9.3f} s] {text}", file=sys.stderr, flush=True)
 
     def _gcs_tick(self) -> None:
-        self._state_changed = False
         self._drain_events()
-        self._flush_vehicle_messages()
-        for index, messages in self.gcs.tick(self._now_s()).items():
+        self._send_outgoing(self.host.outgoing(force=True))
+
+    def _send_outgoing(self, outgoing: dict[int, list[Message]]) -> None:
+        for index, messages in outgoing.items():
             if messages:
                 self.gcs_links[index].send_all(messages)
 

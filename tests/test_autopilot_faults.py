@@ -285,14 +285,16 @@ def test_a_57600_baud_radio_keeps_heartbeats_acks_and_missions_while_streams_thi
 
             def pump(seconds: float) -> None:
                 end = time.monotonic() + seconds
-                while time.monotonic() < end:
+                while True:
                     ap.step()  # lockstep at full speed: far more telemetry than 57600 carries
                     try:
                         data = os.read(master, 65536)
                     except BlockingIOError:
-                        continue
+                        data = b""
                     received.extend(data)
                     seen.extend(parser.feed(data))
+                    if time.monotonic() >= end:
+                        return
 
             pump(0.5)
             os.write(master, encoder.encode(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)))
@@ -303,18 +305,18 @@ def test_a_57600_baud_radio_keeps_heartbeats_acks_and_missions_while_streams_thi
             items = 4
             os.write(master, encoder.encode(mav.MAVLink_mission_count_message(1, 1, items, 0)))
             deadline = time.monotonic() + 15
-            requested: set[int] = set()
+            answered = 0  # requests are answered each time, a re-request included
             while time.monotonic() < deadline:
-                pump(0.05)
-                for msg in seen:
-                    if msg.get_type() == "MISSION_REQUEST_INT" and msg.seq not in requested:
-                        requested.add(msg.seq)
+                pump(0.0)  # one frame: the upload's timeouts run on the vehicle's fast clock
+                for msg in seen[answered:]:
+                    if msg.get_type() == "MISSION_REQUEST_INT":
                         item = mav.MAVLink_mission_item_int_message(
                             1, 1, msg.seq, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, 0, 1,
                             0, 2, 0, float("nan"), round((HOME_LAT_DEG + 1e-4 * msg.seq) * 1e7),
                             round(HOME_LON_DEG * 1e7), 0, 0,
                         )  # fmt: skip
                         os.write(master, encoder.encode(item))
+                answered = len(seen)
                 if any(m.get_type() == "MISSION_ACK" for m in seen):
                     break
             kinds = [m.get_type() for m in seen]
@@ -324,8 +326,8 @@ def test_a_57600_baud_radio_keeps_heartbeats_acks_and_missions_while_streams_thi
                 "no ack through the thinned link"
             )
             acks = [m for m in seen if m.get_type() == "MISSION_ACK"]
-            assert acks and acks[-1].type == mav.MAV_MISSION_ACCEPTED, kinds[-20:]
             texts = [m.text for m in seen if m.get_type() == "STATUSTEXT"]
+            assert acks and acks[-1].type == mav.MAV_MISSION_ACCEPTED, texts[-5:]
             assert any("thinning" in t for t in texts), texts
             assert ap.stop() == 0
         dropped = ap.summary()["telemetry_dropped"]["gcs0"]
