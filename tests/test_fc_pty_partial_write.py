@@ -1,11 +1,10 @@
-"""A bug in drivers/links/pty.py, for the lead (the FC path found it; the links are not ours).
+"""A pty link hands over whole chunks or none (drivers/links/base.py: "What has been
+handed over goes out in order").
 
-`PtyLink._send` returns False when `os.write` took only part of the chunk (the
-terminal's buffer was nearly full), but the part it took is on the wire: the far end
-receives a packet's head with no tail, while the sender counts the whole chunk as
-dropped. A stream link must send a chunk whole or not at all (drivers/links/base.py:
-"What has been handed over goes out in order"). Strict xfail: it fails once fixed, so
-the mark comes off with the fix. Instant.
+`os.write` on the master may take only part of a chunk when the terminal's buffer is
+nearly full. The link then keeps the tail and writes it first once there is room, and
+refuses whole chunks while that backlog is past its bound: the far end never sees a
+packet's head without its tail. Instant.
 """
 
 from __future__ import annotations
@@ -14,14 +13,12 @@ import asyncio
 import os
 from pathlib import Path
 
-import pytest
-
 from drivers.links.pty import PtyLink
 
 
-@pytest.mark.xfail(strict=True, reason="PtyLink._send drops a partially written chunk's count "
-                   "but not its bytes (drivers/links/pty.py)")  # fmt: skip
-def test_a_chunk_the_pty_link_refused_never_reaches_the_far_end(tmp_path: Path) -> None:
+def test_a_pty_link_delivers_every_chunk_it_took_whole_and_none_it_refused(
+    tmp_path: Path,
+) -> None:
     async def scenario() -> tuple[bytes, bytes]:
         path = tmp_path / "tty"
         link = await PtyLink.open(f"pty:{path}")
@@ -33,14 +30,13 @@ def test_a_chunk_the_pty_link_refused_never_reaches_the_far_end(tmp_path: Path) 
                 if link.send(chunk):
                     accepted += chunk
             received = b""
-            while True:
+            for _ in range(10_000):  # the far end reads; the link writes its backlog
                 try:
-                    data = os.read(far, 65536)
+                    received += os.read(far, 65536)
                 except BlockingIOError:
-                    break
-                if not data:
-                    break
-                received += data
+                    if not link.pending_bytes:
+                        break
+                await asyncio.sleep(0)
         finally:
             os.close(far)
             link.close()

@@ -22,6 +22,8 @@ from drivers.links.base import Link
 from drivers.links.url import ConnectionUrl, LinkError
 
 READ_BYTES = 4096
+# What the master holds back when the terminal's buffer is full: past it, chunks are refused.
+HIGH_WATER_BYTES = 16 * 1024
 
 
 class PtyLink(Link):
@@ -35,6 +37,9 @@ class PtyLink(Link):
         self._master = -1
         self._slave = -1
         self._loop: asyncio.AbstractEventLoop | None = None
+        # The tail of a chunk the terminal took only part of: it goes out first, when the
+        # terminal has room again, so every chunk handed over arrives whole and in order.
+        self._pending = bytearray()
 
     @property
     def slave_name(self) -> str:
@@ -70,6 +75,11 @@ class PtyLink(Link):
             self._deliver(data)
 
     def _send(self, data: bytes) -> bool:
+        if self._pending:
+            if len(self._pending) + len(data) > HIGH_WATER_BYTES:
+                return False  # nobody is reading: refuse whole chunks, never a chunk's part
+            self._pending += data
+            return True
         try:
             written = os.write(self._master, data)
         except BlockingIOError:
@@ -77,11 +87,32 @@ class PtyLink(Link):
         except OSError as exc:
             self._error(exc)
             return False
-        return written == len(data)
+        if written < len(data):
+            self._pending += data[written:]
+            if self._loop is not None:
+                self._loop.add_writer(self._master, self._write_ready)
+        return True
+
+    @property
+    def pending_bytes(self) -> int:
+        return len(self._pending)
+
+    def _write_ready(self) -> None:
+        try:
+            written = os.write(self._master, self._pending)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            self._error(exc)
+            written = len(self._pending)  # the far end is gone: what is left is lost
+        del self._pending[:written]
+        if not self._pending and self._loop is not None:
+            self._loop.remove_writer(self._master)
 
     def _close(self) -> None:
         if self._loop is not None and self._master >= 0:
             self._loop.remove_reader(self._master)
+            self._loop.remove_writer(self._master)
         with contextlib.suppress(OSError):
             if self.path.is_symlink():
                 self.path.unlink()
