@@ -20,8 +20,9 @@ and decides what a time from outside may do:
   forward by more than that bound.
 
 At the first sample the offset is 0 when `as_is` (SITL: the vehicle's time is
-the simulator's, so every figure matches the simulator's truth) or else maps the
-sample to the vehicle's present.
+the simulator's, so every figure matches the simulator's truth) and the sample is
+near the vehicle's present; otherwise (a source that is not `as_is`, or a
+simulator that started long before we listened) the sample maps to the present.
 """
 
 from __future__ import annotations
@@ -50,7 +51,15 @@ class SourceClock:
     def map(self, source_usec: int, now_usec: int) -> int | None:
         """The vehicle time of `source_usec`, or None when the time is refused."""
         if self.offset_usec is None:
-            self.offset_usec = 0 if self.as_is else now_usec - source_usec
+            near = abs(source_usec - now_usec) <= self.ahead_usec
+            self.offset_usec = 0 if self.as_is and near else now_usec - source_usec
+            if self.as_is and not near:
+                # A simulator that ran before we listened (real time, started first): its
+                # time is taken from here on, shifted to the vehicle's present.
+                self.events.append(
+                    f"{self.name}: first sample at {source_usec / 1e6:.3f} s of its time; "
+                    "followed from the vehicle's present"
+                )
             self._last_usec = source_usec
         last = self._last_usec
         assert last is not None

@@ -121,6 +121,20 @@ def test_a_restarted_simulator_is_adopted_and_said_not_waited_for(tmp_path: Path
         assert any("went back" in t and "following its time again" in t for t in texts), texts
 
 
+def test_a_simulator_that_started_long_before_the_autopilot_listened_is_followed(
+    tmp_path: Path,
+) -> None:
+    """`make run` in real time: the simulator's first frame heard may be seconds into its run."""
+    with Autopilot(tmp_path, lockstep=False) as ap:
+        ap.time_usec = 7_000_000
+        ap.sync()
+        ap.run(60)
+        since = ap.mark()
+        beat = ap.expect(is_type("SYSTEM_TIME"), since)
+        assert beat is not None and 1_000 <= beat.time_boot_ms < 7_000  # ticks from its start
+        assert any("followed from the vehicle's present" in t for t in ap.texts_since(0))
+
+
 def test_one_hil_sensor_stamped_days_ahead_neither_freezes_nor_jumps_the_vehicle(
     tmp_path: Path,
 ) -> None:

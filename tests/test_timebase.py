@@ -66,3 +66,11 @@ def test_no_sequence_of_stamps_moves_the_mapping_past_the_bound(stamps):
         if mapped is not None:
             assert mapped <= now + clock.ahead_usec
             now = max(now, mapped)
+
+
+def test_a_simulator_heard_long_after_it_started_is_followed_from_the_present():
+    """`make run` may start the simulator seconds before the autopilot listens."""
+    clock = SourceClock("sim", as_is=True)
+    assert clock.map(7 * SECOND_USEC, 0) == 0
+    assert clock.map(7 * SECOND_USEC + FRAME, 0) == FRAME
+    assert "followed from the vehicle's present" in clock.take_events()[0]
