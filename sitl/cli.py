@@ -28,6 +28,7 @@ from sitl.link import LinkOptions, PeerSilent, SimLink
 from sitl.world import Fault, Home, World, truth_csv_header, truth_csv_row
 
 DEFAULT_CONNECT = "udpout:127.0.0.1:14560"
+REPOSITORY = Path(__file__).resolve().parents[1]
 DEFAULT_HOME = Home(lat_deg=37.9838, lon_deg=23.7275, heading_deg=0.0)
 MAX_SPIN_US = 100_000.0  # --spin-us: a missed poll holds the event loop this long
 UdpMulticastDefault = "239.74.163.2"  # python-can's IPv4 group
@@ -45,6 +46,7 @@ class Scenario:
     home: Home
     environment: EnvironmentConfig | None
     faults: tuple[Fault, ...]
+    boat: Path | None = None  # the boat config the scenario names; None: configs/boat.toml
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -103,8 +105,25 @@ def load_scenario(path: str | Path) -> Scenario:
             if not (_number(item.get(key)) and item[key] >= 0):
                 fail(f"{where}.{key}: must be a number >= 0, got {item.get(key)!r}")
         faults.append(Fault(item["kind"], float(item["start_s"]), float(item["duration_s"])))
+    boat = None
+    if "boat" in data:
+        boat = _boat_path(data["boat"], Path(path))
+        if boat is None:
+            fail(f"boat: {data['boat']!r} is not a file (relative to the scenario or the "
+                 "repository)")  # fmt: skip
     return Scenario(seed, None if duration is None else float(duration), home, environment,
-                    tuple(faults))  # fmt: skip
+                    tuple(faults), boat)  # fmt: skip
+
+
+def _boat_path(value: Any, scenario: Path) -> Path | None:
+    """A scenario's `boat`: relative to the scenario's folder, else to the repository."""
+    if not isinstance(value, str) or not value:
+        return None
+    for base in (scenario.parent, REPOSITORY):
+        candidate = base / value
+        if candidate.is_file():
+            return candidate
+    return None
 
 
 def _number(value: Any) -> bool:
@@ -125,7 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m sitl",
         description="Simulated twin-waterjet boat, talking HIL MAVLink over UDP to the autopilot.",
     )
-    p.add_argument("--config", metavar="FILE", help="boat TOML (default: configs/boat.toml)")
+    p.add_argument("--config", metavar="FILE",
+                   help="boat TOML (default: the scenario's `boat`, else configs/boat.toml)")
     p.add_argument("--connect", metavar="URL", default=DEFAULT_CONNECT,
                    help=f"udpout:HOST:PORT sends to a listening autopilot, udpin:HOST:PORT "
                         f"listens for it (default {DEFAULT_CONNECT})")  # fmt: skip
@@ -151,8 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--truth", metavar="FILE.csv", help="write the true state at every physics step to this CSV"
     )
     p.add_argument("--scenario", metavar="FILE.toml",
-                   help="take seed, duration_s, [home], [environment] and [[faults]] from a "
-                        "scenario file (flags given here win)")  # fmt: skip
+                   help="take seed, duration_s, boat, [home], [environment] and [[faults]] "
+                        "from a scenario file (flags given here win)")  # fmt: skip
     p.add_argument(
         "--retry-ms",
         metavar="MS",
@@ -292,9 +312,9 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
     # HIL frames are datagrams; a flight controller's link may be any link.
     url = parse_url(args.connect) if args.as_fc else parse_url(
         args.connect, supported=("udpin", "udpout"))
-    config = load_boat_config(args.config)
-    bus_options = can_options(args, config)
     scenario = load_scenario(args.scenario) if args.scenario else None
+    config = load_boat_config(args.config or (scenario.boat if scenario else None))
+    bus_options = can_options(args, config)
     seed = args.seed if args.seed is not None else (scenario.seed if scenario and scenario.seed
                                                     is not None else 0)  # fmt: skip
     duration = args.duration if args.duration is not None else (scenario and scenario.duration_s)

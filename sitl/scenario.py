@@ -47,6 +47,7 @@ from drivers.links import LinkError, UdpLink
 from drivers.mavlink import MAVLinkMessage
 from drivers.tomlconfig import ConfigError
 from sitl.cli import Scenario, load_scenario
+from sitl.config import load_boat_config
 from sitl.ground_station import GCS_HEARTBEAT, GroundStation, command_long, heading_target
 from sitl.launch import Process, free_udp_port
 from sitl.scenario_metrics import (
@@ -98,6 +99,7 @@ class Runner:
         work_dir: Path,
         extra_params: Sequence[str] = (),
         can_channel: str | None = None,
+        boat: Path | None = None,
     ) -> None:
         """`can_channel` (a udp_multicast GROUP:PORT) puts the jets on a CAN bus: both
         processes run with `--actuators dronecan` on it."""
@@ -105,6 +107,7 @@ class Runner:
         self.can_args = ([] if can_channel is None else
                          ["--actuators", "dronecan", "--can-interface", "udp_multicast",
                           "--can-channel", can_channel])  # fmt: skip
+        self.boat = boat  # --boat: the simulator's --config, over the scenario's `boat`
         self.scenario = scenario
         self.plan = plan
         self.work_dir = work_dir
@@ -171,6 +174,7 @@ class Runner:
                 repr(duration),
                 *pause_args,
                 *self.can_args,
+                *(["--config", str(self.boat)] if self.boat else []),
             ],
             self.work_dir / "sitl.out",
         )
@@ -571,6 +575,11 @@ def build_parser() -> ArgumentParser:
         help="fly with the jets on a CAN bus: both processes --actuators dronecan on this "
         "udp_multicast group and port, e.g. 239.74.163.2:43113",
     )
+    parser.add_argument(
+        "--boat",
+        metavar="FILE.toml",
+        help="the simulated boat (default: the scenario's `boat`, else configs/boat.toml)",
+    )
     return parser
 
 
@@ -581,6 +590,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         scenario = load_scenario(path)
         plan = load_plan(path)
+        boat = Path(args.boat).resolve() if args.boat else None
+        if boat is not None:
+            load_boat_config(boat)  # a bad boat file is the user's one-line error, here
     except ConfigError as exc:
         fail(PROG, str(exc))
     work_dir = Path(args.work_dir) if args.work_dir else Path(tempfile.mkdtemp(prefix="jetpilot-"))
@@ -588,7 +600,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         work_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         fail(PROG, f"--work-dir {work_dir}: {exc.strerror}")
-    runner = Runner(path, scenario, plan, work_dir, args.param, args.can_channel)
+    runner = Runner(path, scenario, plan, work_dir, args.param, args.can_channel, boat)
     try:
         result = asyncio.run(runner.run())
     except LinkError as exc:

@@ -40,7 +40,7 @@ from sitl.world import Home
 VEHICLE_SYSID = 1
 TOP_LEVEL_KEYS = {
     "seed", "duration_s", "home", "environment", "faults",
-    "mission", "guided", "params", "auto_start_s", "hold_after_s",
+    "mission", "guided", "params", "auto_start_s", "hold_after_s", "boat",
 }  # fmt: skip
 DEFAULT_AUTO_START_S = 15.0
 # The mission goes up while the world holds still here: the autopilot's request
