@@ -44,7 +44,9 @@ The rule that places the gains:
    flies at every speed);
 4. of the admissible candidates (tau_c on a log grid, f in TI_FACTORS, g in
    TD_FACTORS), those settling (2 % band) within NEAR_OPTIMAL of the fastest
-   tie, and the gentlest of them (the largest tau_c) is chosen. Settling is
+   tie, and the gentlest of them (the largest tau_c) is chosen; or, with
+   `Targets.gentlest` (the speed loop, under guidance loops slower than it),
+   the gentlest that settles within the target. Settling is
    that of the first of those steps on the plant where it is slowest when
    there are any (a large one: what a mission's corner and the heading-step
    scenario ask, and station keeping at low speed), else the reference step's
@@ -82,7 +84,7 @@ TI_FACTORS = {
     (FORM_VELOCITY, False): (0.5, 1.0, 2.0, 4.0),
 }
 TD_FACTORS = (0.25, 0.5, 1.0)  # the heading's derivative time as multiples of T
-TAU_C_GRID_POINTS = 30
+TAU_C_GRID_POINTS = 20
 TAU_C_MAX_S = 30.0
 SETTLING_BAND = 0.02
 NEAR_OPTIMAL = 0.05  # candidates settling within this fraction of the fastest all but tie
@@ -118,6 +120,7 @@ class Targets:
     reference_step: float = 1.0
     reference_slew: float = math.inf  # [1/s]; inf: a plain step
     gain_max: tuple[float, float, float] = (math.inf, math.inf, math.inf)  # the params' ranges
+    gentlest: bool = False  # choose the gentlest gains that settle in time, not the fastest
 
     def gain_violations(self, gains: Gains) -> list[str]:
         return [
@@ -494,7 +497,10 @@ def design_loop(
             fastest = min(fastest, c.score)
         elif fallback is None or len(c.problems) < len(fallback.problems):
             fallback = c
-    chosen = _choose(passing, lambda c: evaluate(c, margins=True), ts)
+    if targets.gentlest:
+        chosen = _gentlest(passing, lambda c: evaluate(c, margins=True), targets)
+    else:
+        chosen = _choose(passing, lambda c: evaluate(c, margins=True), ts)
     reasons: list[str] = []
     if chosen is None:
         assert fallback is not None
@@ -528,6 +534,19 @@ def design_loop(
         steps=tuple(chosen.runs[0]) if chosen.runs else (),
         other_steps=tuple(tuple(runs) for runs in chosen.runs[1:]),
     )
+
+
+def _gentlest(
+    passing: list[_Candidate], with_margins: Callable[[_Candidate], None], targets: Targets
+) -> _Candidate | None:
+    """The gentlest (largest tau_c) admissible candidate that settles within the target;
+    the fastest admissible one when none does."""
+    for c in sorted(passing, key=lambda c: (-c.tau_c, c.gains.kp)):
+        if c.score <= targets.settling_s_max:
+            with_margins(c)
+            if not c.problems:
+                return c
+    return _choose(passing, with_margins, 0.0)
 
 
 def _choose(

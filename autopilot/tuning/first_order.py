@@ -21,8 +21,8 @@ Output error, not equation error: the model is simulated over each segment
 from the measured initial value and compared with the measurement, so white
 measurement noise does not bias the estimates, even on closed-loop data (the
 input is recorded, and noise now only changes inputs later). The dead time
-makes the cost non-convex, so it is first searched on the grid of whole
-samples (K, T and c fitted by `scipy.optimize.least_squares` at each) and then
+makes the cost non-convex, so it is first searched on a grid DEAD_TIME_GRID_S
+apart (K, T and c fitted by `scipy.optimize.least_squares` at each) and then
 refined together with the others from the best grid point.
 """
 
@@ -39,6 +39,7 @@ from autopilot.tuning.stats import ParameterEstimate, estimates_from_jacobian, v
 
 INITIAL_SAMPLES = 3  # the measured initial value of a segment: the median of its first samples
 MAX_TIME_CONSTANT_S = 60.0
+DEAD_TIME_GRID_S = 0.1  # the dead time's first search, before the joint refinement
 
 
 @dataclass(frozen=True)
@@ -140,7 +141,9 @@ def fit_first_order(
     """Fit K, T, tau and c on `fit_segments`; score them on `held_out` (VAF)."""
     best: optimize.OptimizeResult | None = None
     t_min = 0.25 * h
-    for d in range(round(max_dead_time_s / h) + 1):
+    # The grid needs only to land near the optimum: the refinement moves tau continuously.
+    stride = max(1, round(DEAD_TIME_GRID_S / h))
+    for d in range(0, round(max_dead_time_s / h) + 1, stride):
         k0, t0, c0 = _arx_guess(u, y, fit_segments, d, h)
         t0 = min(max(t0, t_min * 2), MAX_TIME_CONSTANT_S / 2)
         tau = d * h

@@ -27,6 +27,8 @@ from autopilot.params import Params
 from autopilot.tuning.design import SETTLING_BAND, Gains, Plant, discrete_plant
 from autopilot.types import NavState, Setpoint
 
+SETTLED_FOR_S = 4.0  # inside the band this long, a step is taken as settled and the run ends
+
 
 @dataclass(frozen=True)
 class StepRun:
@@ -82,9 +84,18 @@ class HeadingStep:
         heading = np.empty(n)
         nozzle = np.empty(n)
         setpoint = Setpoint(self.speed_mps, self.step_rad)
+        band = SETTLING_BAND * abs(self.step_rad)
+        settled_for = round(SETTLED_FOR_S / self.ts)
+        inside = 0
         for k in range(n):
             psi = float(c @ x)
             heading[k] = psi
+            # Settled long enough: the rest would only repeat the last sample.
+            inside = inside + 1 if abs(psi - self.step_rad) < band else 0
+            if inside > settled_for:
+                heading[k:] = psi
+                nozzle[k:] = nozzle[k - 1]
+                break
             yaw = wrap_pi(psi)
             nav = NavState(
                 round(k * self.ts * 1e6),

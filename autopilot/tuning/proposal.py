@@ -39,6 +39,10 @@ HEADING_REFERENCE_DEG = 5.0  # the small step (line-of-sight corrections are of 
 HEADING_STEPS = ((90.0, 5.0), (20.0, 10.0))
 HEADING_STEP_S = 15.0  # simulated for this long
 SPEED_OVERSHOOT_PCT = 5.0
+# The speed loop runs under guidance's slower loops (station keeping's LOIT_KP, the
+# approach's WP_ACCEL), which ask it to be well damped and settled in a few seconds, no
+# faster: the gentlest gains that settle in this time are chosen (a faster speed loop
+# chases the station keeper's commands, ahead and astern, and wanders off the point).
 SPEED_SETTLING_S = 8.0
 SPEED_REFERENCE_MPS = 0.5
 SPEED_OUTPUT_LIMIT = 0.5  # throttle the PID may add to or take from the feed-forward
@@ -112,6 +116,7 @@ class TuneSettings:
             output_limit=SPEED_OUTPUT_LIMIT,
             reference_step=SPEED_REFERENCE_MPS,
             gain_max=_gain_max("SPD"),
+            gentlest=True,
         )
 
 
