@@ -46,13 +46,12 @@ The rule that places the gains:
    TD_FACTORS), those settling (2 % band) within NEAR_OPTIMAL of the fastest
    tie, and the gentlest of them (the largest tau_c) is chosen; or, with
    `Targets.gentlest` (the speed loop, under guidance loops slower than it),
-   the gentlest that settles within the target. Settling is
-   that of the first of those steps on the plant where it is slowest when
-   there are any (a large one: what a mission's corner and the heading-step
-   scenario ask, and station keeping at low speed), else the reference step's
-   on the design plant. The design meets its targets when the reference step's
-   settling time is within the target too; otherwise the best candidate is
-   still shown, marked as missing the target, with why.
+   the gentlest that settles within the target. Settling is on the design
+   plant (performance at the design point, robustness over the range): that of
+   the first of those steps when there are any (a large one: what a mission's
+   corner and the heading-step scenario ask), else the reference step's. The
+   design meets its targets when the reference step's settling time is within
+   the target too; a design that misses only that is still proposed, with why.
 
 python-control computes the step responses, step_info, poles and margins.
 """
@@ -424,10 +423,10 @@ class _Candidate:
 
     @property
     def score(self) -> float:
-        """What the rule minimises: the first step check's settling on the plant where it is
-        slowest, else the reference step's on the design plant."""
-        if self.runs:
-            return max(float(runs[0].settling_time_s) for runs in self.runs)
+        """What the rule minimises, on the design plant: the first step check's settling,
+        else the reference step's."""
+        if self.runs and self.runs[0]:
+            return float(self.runs[0][0].settling_time_s)
         return self.predictions[0].settling_time_s if self.predictions else math.inf
 
 
@@ -484,8 +483,8 @@ def design_loop(
         evaluate(c, margins=False)  # the margins, dearest, only for the few that get that far
         if steps and not c.problems:
             run_steps(c, checks[0])
-            # On the other plants only when it may still come near the fastest: the score is
-            # the slowest plant's, so the design plant's settling is a lower bound.
+            # On the other plants (for their overshoot) only when it may still come near
+            # the fastest on the design plant.
             for plant_checks in checks[1:]:
                 if c.problems or c.score > fastest * (1.0 + NEAR_OPTIMAL) + ts:
                     break
