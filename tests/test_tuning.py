@@ -189,12 +189,14 @@ def test_the_predicted_loop_is_the_autopilots_pid_on_the_held_plant(form: int) -
     system = control.ss(plant_z)
     a, b, c = np.asarray(system.A), np.asarray(system.B).ravel(), np.asarray(system.C).ravel()
     x = np.zeros(a.shape[0])
-    block = []
+    block, outputs = [], []
     for _ in t:
         y = float(c @ x)
         block.append(y)
-        x = a @ x + b * pid.update(1.0, y)
+        outputs.append(pid.update(1.0, y))
+        x = a @ x + b * outputs[-1]
     assert np.max(np.abs(predicted - np.array(block))) < 1e-9
+    assert np.max(np.abs(control.step_response(to_m, t).outputs - np.array(outputs))) < 1e-8
 
 
 def test_the_discrete_plant_is_eq_60_for_an_integrator() -> None:

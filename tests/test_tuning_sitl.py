@@ -44,6 +44,7 @@ def zigzag(boat: str, work_dir: Path) -> dict[str, Any]:
     scenario = SCENARIOS / "tune_zigzag.toml"
     if boat == "heavy":
         return fly(scenario, work_dir, "--boat", str(BOATS / "heavy.toml"))
+    work_dir.mkdir(parents=True)
     keyed = work_dir / "tune_zigzag_light.toml"
     keyed.write_text(
         f'boat = "{BOATS / "light.toml"}"\n' + scenario.read_text(encoding="utf-8"),
