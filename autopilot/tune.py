@@ -21,10 +21,11 @@ import json
 import sys
 from collections.abc import Sequence
 
-from autopilot.tuning.logdata import LogDataError, read_tlog
+from autopilot.tuning.logdata import read_tlog
 from autopilot.tuning.proposal import FORMS, TuneSettings, propose
 from autopilot.tuning.report import text_lines, to_json_dict
 from drivers.cli import ArgumentParser, fail, positive_float
+from drivers.errors import JetpilotError
 
 PROG = "python -m autopilot.tune"
 
@@ -89,7 +90,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         fail(PROG, "give the LOG of a manoeuvre (or --connect URL)")
     try:
         data = read_tlog(args.log)
-    except LogDataError as exc:
+    except JetpilotError as exc:  # unreadable, or no manoeuvre in it
         fail(PROG, str(exc))
     settings = TuneSettings.from_params(data.params, FORMS.get(args.form))
     if args.ts is not None or args.speed is not None:

@@ -21,9 +21,10 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from autopilot.control.pid import FORM_POSITIONAL, FORM_VELOCITY, PositionalPID, VelocityPID
+from autopilot.replay import LogError
 from autopilot.tuning import Series, TuneSettings, identify_heading, identify_speed, propose
 from autopilot.tuning.design import Gains, Plant, Targets, closed_loop, design_loop, discrete_plant
-from autopilot.tuning.logdata import LogDataError, from_tlog_bytes
+from autopilot.tuning.logdata import LogDataError, read_tlog
 from drivers.hil import encode_actuators, encode_sensor
 from drivers.mavlink import Encoder
 from drivers.samples import ActuatorCommand, ImuSample
@@ -216,7 +217,7 @@ def _tlog(records: list[tuple[int, bytes]]) -> bytes:
     return b"".join(struct.pack(">Q", stamp) + packet for stamp, packet in records)
 
 
-def test_a_tlog_becomes_the_series_and_garbage_is_counted() -> None:
+def test_a_tlog_becomes_the_series_and_garbage_is_counted(tmp_path: Path) -> None:
     sim, autopilot = Encoder(1, 1), Encoder(1, 1)
     records: list[tuple[int, bytes]] = []
     heartbeat = mav.MAVLink_heartbeat_message(
@@ -241,7 +242,9 @@ def test_a_tlog_becomes_the_series_and_garbage_is_counted() -> None:
             records.append((t_usec, autopilot.encode(heartbeat)))
         if k == 70:
             records.append((t_usec, b"\x00\x01garbage\xfd\x09"))  # a damaged record
-    data = from_tlog_bytes(_tlog(records))
+    path = tmp_path / "run.tlog"
+    path.write_bytes(_tlog(records))
+    data = read_tlog(path)
     s = data.series
     assert len(s) == 100 and s.ts == pytest.approx(0.03)
     assert np.all(s.nozzle == 0.5), "the NaN command is not taken"
@@ -256,13 +259,19 @@ def test_a_tlog_becomes_the_series_and_garbage_is_counted() -> None:
 
 
 def test_a_log_without_commands_is_a_clear_error(tmp_path: Path) -> None:
+    heartbeat = Encoder(1, 1).encode(mav.MAVLink_heartbeat_message(11, 3, 0, 0, 3, 3))
+    telemetry_only = tmp_path / "telemetry.tlog"
+    telemetry_only.write_bytes(_tlog([(1_700_000_000_000_000 + k, heartbeat) for k in range(3)]))
     with pytest.raises(LogDataError, match="actuator commands"):
-        from_tlog_bytes(b"")
+        read_tlog(telemetry_only)
     empty = tmp_path / "empty.tlog"
     empty.write_bytes(b"")
+    with pytest.raises(LogError, match="empty"):
+        read_tlog(empty)
     for args, message in (
-        ([str(empty)], "actuator commands"),
-        ([str(tmp_path / "missing.tlog")], "No such file"),
+        ([str(telemetry_only)], "actuator commands"),
+        ([str(empty)], "empty file"),
+        ([str(tmp_path / "missing.tlog")], "no such file"),
         (["--connect", "udpin:127.0.0.1:14550"], "not available yet"),
     ):
         proc = subprocess.run(

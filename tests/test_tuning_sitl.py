@@ -59,6 +59,9 @@ def last_step(result: dict[str, Any]) -> dict[str, Any]:
     return step
 
 
+@pytest.mark.timeout(
+    600
+)  # four SITL runs and a tune: 40 s on an idle machine, far more on a busy one
 @pytest.mark.parametrize("boat", ["heavy", "light"])
 def test_the_offline_tune_improves_the_heading_step(boat: str, tmp_path: Path) -> None:
     manoeuvre = zigzag(boat, tmp_path / "zigzag")

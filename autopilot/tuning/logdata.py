@@ -20,30 +20,30 @@ is its source's, so both count on one clock; the tlog's stamps are when a
 packet was written, up to a frame late. HIL_STATE_QUATERNION (the simulator's
 ground truth) is never read: identification sees what a real boat would.
 
-Every packet is checked by the project's parser and decoders; what they drop
-or clamp is counted and said once in `Series.notes`. This module is small on
-purpose: the general replay reader (autopilot/replay/) may later feed it.
+The records come from the replay's reader (autopilot.replay.reader: damaged
+stretches skipped, counted and resynchronised after); every packet is then
+checked by the project's decoders, and what they drop or clamp is counted and
+said once in `Series.notes`. `Recorder` takes packets one at a time, so the
+live manoeuvre can feed it what it receives as a ground station.
 """
 
 from __future__ import annotations
 
 import math
-import struct
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from autopilot.replay.reader import TlogReader
 from autopilot.tuning.series import FloatArray, Series
 from drivers.errors import JetpilotError
 from drivers.hil import decode_actuators, decode_gps, decode_rpm, decode_sensor
-from drivers.mavlink import Parser, RawPacket, to_message
+from drivers.mavlink import RawPacket, to_message
 from drivers.samples import ActuatorCommand
 
-_STAMP = struct.Struct(">Q")
-MAGIC_V2 = 0xFD
 MAX_GAP_S = 1.0  # a measurement further than this from a grid sample leaves it NaN
 
 
@@ -59,30 +59,11 @@ class LogData:
     bad_packets: int
 
 
-def packets(data: bytes, parser: Parser) -> Iterator[RawPacket]:
-    """Each packet of a tlog, CRC-checked; a damaged record is skipped to the next packet."""
-    i, n = 0, len(data)
-    while i + _STAMP.size + 12 <= n:
-        p = i + _STAMP.size
-        if data[p] != MAGIC_V2:
-            # Not a record start: look for the next packet and take the 8 bytes before it
-            # as its stamp. The parser's CRC turns down a false start.
-            j = data.find(bytes((MAGIC_V2,)), p + 1)
-            if j < 0:
-                return
-            parser.stats.count("bad_record", "a tlog record that does not hold a packet")
-            i = j - _STAMP.size
-            continue
-        end = p + 12 + data[p + 1] + (13 if data[p + 2] & 1 else 0)
-        yield from parser.feed_raw(data[p:end])
-        i = end
-
-
 class Recorder:
     """Takes packets one by one (from a log, or live from a link) and builds the Series.
 
     The live manoeuvre (`python -m autopilot.tune --connect`, a later step) is meant to
-    feed it the packets it receives as a ground station, as `from_tlog_bytes` feeds it
+    feed it the packets it receives as a ground station, as `read_tlog` feeds it
     a log's.
     """
 
@@ -160,12 +141,20 @@ class Recorder:
 
 
 def read_tlog(path: str | Path) -> LogData:
-    """The manoeuvre in a tlog file; LogDataError when it has none."""
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise LogDataError(f"{path}: {exc.strerror}") from None
-    return from_tlog_bytes(data, str(path))
+    """The manoeuvre in a tlog file; LogError (unreadable) or LogDataError (no manoeuvre).
+
+    The records come from the replay's reader (autopilot.replay.reader), which skips and
+    counts what is damaged and resynchronises after it.
+    """
+    reader = TlogReader(path)
+    recorder = Recorder()
+    for _, raw in reader:
+        recorder.take(raw)
+    stats = reader.stats
+    notes = tuple(stats.notes)
+    series = recorder.series(str(path), notes)
+    bad = stats.bad_data + stats.unknown_id + (1 if stats.truncated_tail_bytes else 0)
+    return LogData(series, dict(recorder.params), stats.records, bad)
 
 
 def _sorted(rows: Sequence[tuple[float, ...]]) -> np.ndarray:
@@ -190,18 +179,6 @@ def _interp(grid_usec: FloatArray, table: np.ndarray, column: int) -> FloatArray
     gap = np.minimum(np.abs(t[after] - grid_usec), np.abs(grid_usec - t[before]))
     values[gap > MAX_GAP_S * 1e6] = math.nan
     return values
-
-
-def from_tlog_bytes(data: bytes, name: str = "log") -> LogData:
-    parser = Parser()
-    recorder = Recorder()
-    count = 0
-    for raw in packets(data, parser):
-        count += 1
-        recorder.take(raw)
-    notes = tuple(f"{kind}: {n} packet(s)" for kind, n in sorted(parser.stats.bad.items()))
-    series = recorder.series(name, notes)
-    return LogData(series, dict(recorder.params), count, parser.stats.bad_total)
 
 
 def _series(recorder: Recorder, name: str, parse_notes: tuple[str, ...]) -> Series:
