@@ -77,6 +77,9 @@ class LinkConfig:
     fc: str = ""
     sysid: int = bounded(1, lo=1, hi=255)
     lockstep: bool = False
+    # Hardware: run a control tick due within half a period right after an IMU sample,
+    # so each command leaves as soon after its data as it can (False: the plain grid).
+    tick_with_imu: bool = True
     sim_timeout_s: float = bounded(
         5.0,
         lo=0.1,

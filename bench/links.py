@@ -9,11 +9,13 @@
 2. The FC path's added latency: the simulator as a flight controller (`python -m sitl
    --as-fc`, a process) on a pty; the autopilot (`autopilot.app.Autopilot`, in this
    process, so it can be timed) with `--sensors fc --actuators servo` on the serial
-   side. For each RAW_IMU the time from its arrival to the first RC_CHANNELS_OVERRIDE
-   a control tick sent after it, plus the pty's one-way transit measured in part 1
-   twice (the sample's way in and the override's way out). p50 and p99, at CTRL_TS
-   0.03 (the default: ticks every 30 ms, samples every 20 ms) and at CTRL_TS 0.02
-   (a tick per IMU sample), against the goal of p99 under 20 ms.
+   side. For each RC_CHANNELS_OVERRIDE a control tick sent, the age of the newest RAW_IMU
+   it was computed from (the sample that caused it), plus the pty's one-way transit
+   measured in part 1 twice (the sample's way in and the override's way out). p50 and
+   p99 at CTRL_TS 0.03 (the default: ticks every 30 ms, samples every 20 ms) and 0.02 (a
+   tick per sample), each with the ticks on their plain grid (the baseline,
+   `[links] tick_with_imu = false`) and with each tick run right after its IMU sample
+   (the default), against the goal of p99 under 20 ms.
 
     .venv/bin/python bench/links.py [--messages N] [--seconds S]
 """
@@ -105,7 +107,7 @@ async def throughput(
         return rate, float(np.median(transits)) * 1e3
 
 
-async def fc_path_latency(seconds: float, ctrl_ts: float) -> np.ndarray:
+async def fc_path_latency(seconds: float, ctrl_ts: float, with_imu: bool) -> np.ndarray:
     """Milliseconds from each RAW_IMU's arrival to the first tick's override after it."""
     with tempfile.TemporaryDirectory() as tmp:
         tty = Path(tmp) / "ttyFC"
@@ -116,7 +118,7 @@ async def fc_path_latency(seconds: float, ctrl_ts: float) -> np.ndarray:
             while not tty.exists():
                 await asyncio.sleep(0.02)
             config = load_config(overrides={"sensors": "fc", "actuators": "servo",
-                                            "fc": f"{tty}:115200",
+                                            "fc": f"{tty}:115200", "tick_with_imu": with_imu,
                                             "gcs": ["udpout:127.0.0.1:9"]})  # fmt: skip
             params = Params(overrides={**config.params, "CTRL_TS": ctrl_ts})
             autopilot = Autopilot(config, params, Path(tmp))
@@ -148,11 +150,14 @@ async def fc_path_latency(seconds: float, ctrl_ts: float) -> np.ndarray:
         finally:
             sim.terminate()
             sim.wait(10)
+        # Each command is caused by the newest sample it was computed from: its latency is
+        # that sample's age when the command left.
         latencies = []
-        for arrived in arrivals[first:]:
-            i = bisect.bisect_left(ticks, arrived)
-            if i < len(ticks):
-                latencies.append((ticks[i] - arrived) * 1e3)
+        start = arrivals[first] if first < len(arrivals) else float("inf")
+        for tick in ticks:
+            i = bisect.bisect_right(arrivals, tick) - 1
+            if tick >= start and i >= 0:
+                latencies.append((tick - arrivals[i]) * 1e3)
         return np.array(latencies)
 
 
@@ -173,15 +178,18 @@ def main() -> None:
     transit_ms = rates["pty serial"][1]
     print(f"FC path latency over a pty, {args.seconds:g} s (IMU at 50 Hz; + 2 x {transit_ms:.3f} "
           "ms of pty transit):")  # fmt: skip
-    results = {}
     for ctrl_ts in (0.03, 0.02):
-        ms = asyncio.run(fc_path_latency(args.seconds, ctrl_ts)) + 2 * transit_ms
-        p50, p99 = np.percentile(ms, [50, 99])
-        results[ctrl_ts] = p99
-        verdict = "meets" if p99 < GOAL_P99_MS else "misses"
-        print(f"  CTRL_TS {ctrl_ts:.2f} s: p50 {p50:6.2f} ms  p99 {p99:6.2f} ms  "
-              f"({len(ms)} samples; {verdict} the goal of p99 < {GOAL_P99_MS:g} ms)")  # fmt: skip
-    print(f"  p99 ratio CTRL_TS 0.02 / 0.03: {results[0.02] / results[0.03]:.2f}")
+        p99s = {}
+        for with_imu in (False, True):
+            ms = asyncio.run(fc_path_latency(args.seconds, ctrl_ts, with_imu)) + 2 * transit_ms
+            p50, p99 = np.percentile(ms, [50, 99])
+            p99s[with_imu] = p99
+            how = "run with its IMU sample" if with_imu else "on the plain grid      "
+            verdict = "meets" if p99 < GOAL_P99_MS else "misses"
+            print(f"  CTRL_TS {ctrl_ts:.2f} s, ticks {how}: p50 {p50:6.2f} ms  p99 {p99:6.2f} "
+                  f"ms  ({len(ms)} commands; {verdict} p99 < {GOAL_P99_MS:g} ms)")  # fmt: skip
+        print(f"  CTRL_TS {ctrl_ts:.2f} s: p99 with the IMU / on the grid: "
+              f"{p99s[True] / p99s[False]:.2f}")
 
 
 if __name__ == "__main__":
