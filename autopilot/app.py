@@ -113,9 +113,8 @@ class Autopilot:
         for index, url in enumerate(links.gcs):
             link = await self._open_link(url)
             budget = links.gcs_bytes_per_s or None
-            self.gcs_links.append(
-                MavLink(f"gcs{index}", link, self.gcs_encoder, self.tlog.write, budget)
-            )
+            log = self.tlog.link(f"gcs{index}", url, self._our_ids)
+            self.gcs_links.append(MavLink(f"gcs{index}", link, self.gcs_encoder, log.write, budget))
             self.host.add_gcs_link(index)
         for spec in self.config.sensors:
             await self._open_source(spec)
@@ -127,6 +126,12 @@ class Autopilot:
             self._open_dronecan()
         if links.actuators == "servo":
             await self._open_servo()
+        # What the run starts with, beside the tlog, for a replay's re-run (autopilot/tlog.py).
+        self.tlog.write_start(self.config, self.params)
+
+    def _our_ids(self) -> tuple[int, int]:
+        """Who we are on the simulator's and the ground stations' links (for the tlog)."""
+        return self.sysid, COMPID_AUTOPILOT
 
     def _open_dronecan(self) -> None:
         """The ESCs and servos on CAN, and the ESCs' status as a source.
@@ -157,8 +162,10 @@ class Autopilot:
     async def _fc_connection(self) -> FcConnection:
         """The one connection to the flight controller, opened by whichever needs it first."""
         if self.fc is None:
-            link = await self._open_link(self.config.links.fc)
-            self.fc = FcConnection(link, self.config.fc, tap=self.tlog.write_all)
+            url, settings = self.config.links.fc, self.config.fc
+            link = await self._open_link(url)
+            tap = self.tlog.link("fc", url, lambda: (settings.sysid, settings.compid))
+            self.fc = FcConnection(link, settings, tap=tap)
         return self.fc
 
     async def _open_servo(self) -> None:
@@ -184,13 +191,14 @@ class Autopilot:
         link = await self._open_link(links.sim)
         if not isinstance(link, UdpLink):
             raise LinkError(f"--sim {links.sim}: the simulator speaks UDP (udpin: or udpout:)")
-        sink = HilSink(link, self.sim_encoder, lockstep=links.lockstep, tap=self.tlog.write_all)
+        tap = self.tlog.link("sim", links.sim, self._our_ids)
+        sink = HilSink(link, self.sim_encoder, lockstep=links.lockstep, tap=tap)
         self.hil = HilSource(
             link,
             sink,
             spin_s=links.sim_spin_us * 1e-6,
             watch=[gcs.link for gcs in self.gcs_links],
-            tap=self.tlog.write_all,
+            tap=tap,
         )
         hil = self.hil
         sink.watch_source(lambda: time.monotonic() - hil.last_sample_wall)

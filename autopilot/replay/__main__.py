@@ -17,12 +17,15 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from autopilot.replay.load import LoadedLog, load
+from autopilot.replay.setup import parse_changes
 from autopilot.replay.stream import ProgressLine, StreamResult, stream
 from drivers.cli import ArgumentParser, fail, finite_float, positive_float
 from drivers.errors import JetpilotError
 from drivers.links import LinkError, parse_url
 
 PROG = "python -m autopilot.replay"
+# What a re-run and a refly read from the log besides the sensors (setup, the mission).
+REPLAY_TYPES = ("PARAM_VALUE", "MISSION_ITEM_INT", "MISSION_COUNT", "HOME_POSITION")
 
 
 class _UsageError(JetpilotError):
@@ -93,6 +96,35 @@ def build_parser() -> ArgumentParser:
         "commands and RPM, events",
     )
     parser.add_argument(
+        "--rerun",
+        action="store_true",
+        help="feed the log's sensor messages (our simulator's HIL frames, or a flight "
+        "controller's RAW_IMU/SCALED_IMU*/GPS_RAW_INT) and its ground station's messages "
+        "through our estimator and controllers again, as fast as they go, on the log's own "
+        "clock; compare the outputs with the logged ones (outputs_max_abs_diff) and the "
+        "estimate with the log's own and its truth",
+    )
+    parser.add_argument(
+        "--param",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help="with --rerun: what if this parameter had been VALUE from the start (repeatable): "
+        "the commands on the same inputs, open loop; with --refly: flown closed loop",
+    )
+    parser.add_argument(
+        "--refly",
+        action="store_true",
+        help="turn the log's mission, home, parameters and the current its drift shows into a "
+        "scenario and fly it in the simulator twice, as logged and with the --param changes; "
+        "compare the two tracks (cross-track RMS, time, energy)",
+    )
+    parser.add_argument(
+        "--refly-dir",
+        metavar="DIR",
+        help="with --refly: keep the scenario, both runs' logs and the track plot here",
+    )
+    parser.add_argument(
         "--json", action="store_true", help="print the summary as one JSON object on stdout"
     )
     return parser
@@ -101,6 +133,10 @@ def build_parser() -> ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.param and not (args.rerun or args.refly):
+        parser.error("--param needs --rerun or --refly")
+    if args.refly_dir is not None and not args.refly:
+        parser.error("--refly-dir needs --refly")
     if args.to is None:
         for flag, given in (
             ("--speed", args.speed != 1.0),
@@ -122,8 +158,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                     print(f"  not drawn: {name}: {why}")
             log = load(args.log) if args.to is not None else None
         else:
-            log = load(args.log)
+            log = load(args.log, REPLAY_TYPES if args.rerun or args.refly else ())
             summary = log.summary()
+        if args.rerun or args.refly:
+            from autopilot.replay.whatif import refly, rerun  # the vehicle: only when re-run
+
+            changes = parse_changes(args.param)  # before the log is read: one line if bad
+            log = log or load(args.log, REPLAY_TYPES)
+            if args.rerun:
+                summary |= rerun(log, changes, quiet=args.json)
+            if args.refly:
+                summary["refly"] = refly(log, changes, args.refly_dir, quiet=args.json)
         if args.to is not None:
             assert log is not None
             summary["stream"] = _stream(log, args)
@@ -136,7 +181,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         json.dump(summary, sys.stdout)
         sys.stdout.write("\n")
-    elif args.report is None and args.to is None:
+    elif args.report is None and args.to is None and not (args.rerun or args.refly):
         _print_summary(summary)
     return 0
 

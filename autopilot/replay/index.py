@@ -84,6 +84,7 @@ class LogIndex:
     sources: np.ndarray  # int32, sysid << 8 | compid
     boot_ms: np.ndarray  # int64, the packet's time_boot_ms, NO_TIME when it has none
     boot_usec: np.ndarray  # int64, the packet's time-since-boot time_usec, NO_TIME if none
+    last_bytes: np.ndarray  # uint8, each packet's last byte (checks the .links sidecar)
     messages: dict[str, list[tuple[int, MAVLinkMessage]]] = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -115,6 +116,7 @@ def index_log(
     sources: list[int] = []
     boot_ms: list[int] = []
     boot_usec: list[int] = []
+    last_bytes: list[int] = []
     boot_ms_at, boot_usec_at, u32, u64 = BOOT_MS_OFFSETS, BOOT_USEC_OFFSETS, _U32, _U64
     done = 0
     for k, (stamp, raw) in enumerate(reader):
@@ -126,6 +128,7 @@ def index_log(
         boot_ms.append(NO_TIME if at is None else u32(raw.payload, at)[0])
         at = boot_usec_at.get(msgid)
         boot_usec.append(_MISSING_U64 if at is None else u64(raw.payload, at)[0])
+        last_bytes.append(raw.buf[-1])
         if msgid in wanted:
             messages[raw.spec.name].append((k, decode(raw)))
         if progress is not None:
@@ -142,5 +145,6 @@ def index_log(
         sources=np.asarray(sources, dtype=np.int32),
         boot_ms=np.asarray(boot_ms, dtype=np.int64),
         boot_usec=_int64(boot_usec, missing=True),
+        last_bytes=np.asarray(last_bytes, dtype=np.uint8),
         messages=messages,
     )

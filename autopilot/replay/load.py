@@ -18,6 +18,7 @@ from autopilot.replay.logged import LOGGED_TYPES, LoggedVehicle, gather
 from autopilot.replay.origins import Origins, source_name
 from autopilot.replay.reader import TlogReader
 from autopilot.replay.timeline import Timeline
+from autopilot.tlog_sidecars import RecordLinks, SidecarError, StartRecord, read_links, read_start
 
 
 @dataclass(frozen=True)
@@ -27,6 +28,9 @@ class LoadedLog:
     origins: Origins
     timeline: Timeline
     vehicle: LoggedVehicle
+    start: StartRecord | None = None  # our logs' NAME.start.json: what the run started with
+    links: RecordLinks | None = None  # our logs' NAME.links: each record's link and way
+    sidecar_notes: tuple[str, ...] = ()  # why a sidecar beside the log was not used (in part)
 
     def summary(self) -> dict[str, Any]:
         """The facts of the log, the keys of replay's JSON that every mode prints."""
@@ -49,7 +53,11 @@ class LoadedLog:
             "to_ground_station": int(o.to_ground_station.sum()),
             "not_to_ground_station": o.skipped(),
             "types": self.index.counts_by_type(),
-            "notes": list(stats.notes),
+            "sidecars": {
+                "start": None if self.start is None else self.start.path.name,
+                "links": None if self.links is None else int(self.links.aligned),
+            },
+            "notes": [*stats.notes, *self.sidecar_notes],
         }
 
 
@@ -61,7 +69,22 @@ def load(
     """Open and index `path` (LogError, one line, when it is not a usable log)."""
     reader = TlogReader(path)
     index = index_log(reader, tuple(dict.fromkeys((*LOGGED_TYPES, *decode_types))), progress)
-    origins = origins_module.classify(index)
+    notes: list[str] = []
+    start: StartRecord | None = None
+    links: RecordLinks | None = None
+    try:
+        start = read_start(reader.path)
+    except SidecarError as exc:
+        notes.append(f"start record not used: {exc}")
+    try:
+        links = read_links(reader.path, index.last_bytes)
+    except SidecarError as exc:
+        notes.append(f"links sidecar not used: {exc}")
+    if links is not None and links.note:
+        notes.append(links.note)
+    origins = origins_module.classify(index, links, start)
     timeline = timeline_module.build(index, origins.vehicle)
     vehicle = gather(index, origins.vehicle)
-    return LoadedLog(reader.path, index, origins, timeline, vehicle)
+    return LoadedLog(
+        reader.path, index, origins, timeline, vehicle, start, links, tuple(notes)
+    )

@@ -20,6 +20,15 @@ them apart from the log itself:
 - commands and requests to the vehicle from any other source (a companion
   computer on the vehicle's own system id sends COMMAND_LONG and SET_MODE too)
   are not the vehicle's voice either.
+
+Our own logs since the `.links` sidecar (autopilot/tlog_sidecars.py) say for each
+record which link it took and which way: there the roles are facts, not
+guesses. A packet received on a ground-station link is the station's; anything
+on the simulator's link is the simulator's link; what the vehicle sent on its
+first ground-station link is its voice, and the copies of the same telemetry it
+sent on its other links (and everything on a flight controller's link) are
+`other_links`, never streamed twice. The guesses above stand for the records the
+sidecar does not cover.
 """
 
 from __future__ import annotations
@@ -31,6 +40,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from autopilot.replay.index import LogIndex
+from autopilot.tlog_sidecars import RecordLinks, StartRecord
 from drivers.mavlink import SPECS_BY_NAME
 
 GCS_SYSID_FROM = 240
@@ -114,6 +124,7 @@ class Origins:
     replies: np.ndarray  # bool per record: the vehicle answering the recorded station
     requests: np.ndarray  # bool per record: commands and requests to the vehicle, from others
     to_ground_station: np.ndarray  # bool per record: what replay streams
+    other_links: np.ndarray  # bool per record: on a link the stream leaves out (sidecar only)
 
     @property
     def vehicle_ids(self) -> tuple[int, int] | None:
@@ -125,11 +136,15 @@ class Origins:
             "simulator_link": int((self.simulator_link & ~self.from_ground_station).sum()),
             "replies_to_recorded_station": int(self.replies.sum()),
             "requests_to_vehicle": int(self.requests.sum()),
+            "other_links": int(self.other_links.sum()),
         }
 
 
-def classify(index: LogIndex) -> Origins:
-    """Roles from the heartbeats and the message types each source sent."""
+def classify(
+    index: LogIndex, links: RecordLinks | None = None, start: StartRecord | None = None
+) -> Origins:
+    """Roles from the heartbeats and the message types each source sent, and from the
+    `.links` sidecar where there is one (with the start record's names for its links)."""
     kinds: dict[int, Counter[tuple[int, int]]] = {}
     for _k, hb in index.of("HEARTBEAT"):
         source = hb.get_srcSystem() << 8 | hb.get_srcComponent()
@@ -156,9 +171,12 @@ def classify(index: LogIndex) -> Origins:
         | np.isin(sources, simulators)
         | (np.isin(sources, shared) & (index.msgids == _RPM))
     )
-    replies = ~from_gcs & ~sim & np.isin(index.msgids, _REPLY_IDS)
+    other_links = np.zeros(len(sources), dtype=bool)
+    if links is not None and start is not None:
+        from_gcs, sim, other_links = _by_link(links, start, from_gcs, sim)
+    replies = ~from_gcs & ~sim & ~other_links & np.isin(index.msgids, _REPLY_IDS)
     others = np.ones(len(sources), dtype=bool) if vehicle is None else sources != vehicle
-    requests = ~from_gcs & ~sim & others & np.isin(index.msgids, _REQUEST_IDS)
+    requests = ~from_gcs & ~sim & ~other_links & others & np.isin(index.msgids, _REQUEST_IDS)
     return Origins(
         vehicle=vehicle,
         ground_stations=tuple(sorted(gcs)),
@@ -167,5 +185,23 @@ def classify(index: LogIndex) -> Origins:
         simulator_link=sim,
         replies=replies,
         requests=requests,
-        to_ground_station=~(from_gcs | sim | replies | requests),
+        to_ground_station=~(from_gcs | sim | replies | requests | other_links),
+        other_links=other_links,
     )
+
+
+def _by_link(
+    links: RecordLinks, start: StartRecord, from_gcs: np.ndarray, sim: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The sidecar's facts over the guesses, where it covers a record."""
+    names = {link.number: link.name for link in start.links}
+    gcs = [n for n, name in names.items() if name.startswith("gcs")]
+    first_gcs = min(gcs, key=lambda n: names[n]) if gcs else -2
+    on = links.link
+    known = on >= 0
+    on_gcs = np.isin(on, gcs)
+    on_sim = np.isin(on, [n for n, name in names.items() if name == "sim"])
+    from_gcs = np.where(known, on_gcs & ~links.sent, from_gcs)
+    sim = np.where(known, on_sim, sim)
+    other = known & ~on_sim & ~(on_gcs & ~links.sent) & ~(on == first_gcs)
+    return from_gcs, sim, other
