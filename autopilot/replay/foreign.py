@@ -18,7 +18,17 @@ what is needed to do better, and what it does not carry is assumed and said:
   position is than its stamp;
 - the IMU's rate: a log streams it at a few hertz (SRn_RAW_SENS), not the 100 Hz
   of our boat's, so the gap that resets the prediction and the IMU's health
-  timeout are widened to a few of the log's own intervals.
+  timeout are widened to a few of the log's own intervals;
+- the noises, from the log's own sensors: an IMU logged at a few hertz gives
+  snapshots of the vehicle's vibration, each integrated over a whole interval,
+  so the accelerometer's noise density is the spread of its own horizontal
+  samples in motion times the root of the interval; the GPS velocity's noise is
+  the receiver's own speed accuracy (GPS_RAW_INT `vel_acc`, RMS over the log's
+  3D fixes; the decoder does not carry it per fix); the compass's heading noise
+  is its RMS difference from the GPS course while the vehicle runs straight
+  above 2 m/s (a car's course is its heading; a boat's crab angle counts against
+  the compass here, so this errs on the side of trusting it less). Each only
+  ever raises our boat's figure, never lowers it.
 """
 
 from __future__ import annotations
@@ -83,6 +93,7 @@ def foreign_estimator(log: LoadedLog, feed: object) -> tuple[EstimatorConfig, li
         f"IMU {imu_message} every {interval * 1e3:.0f} ms: a gap over {gap:.2f} s resets the "
         f"prediction, {timeout:.2f} s without one is unhealthy"
     )
+    noises = _noises(log, imu_message, fc_source, interval, declination, defaults, said)
     config = dataclasses.replace(
         defaults,
         mag_declination_deg=declination,
@@ -90,8 +101,119 @@ def foreign_estimator(log: LoadedLog, feed: object) -> tuple[EstimatorConfig, li
         gps_delay_s=delay,
         imu_max_gap_s=gap,
         imu_timeout_s=timeout,
+        **noises,
     )
     return config, said
+
+
+MOVING_MPS = 2.0
+STRAIGHT_DEG_S = 5.0
+
+
+def _noises(
+    log: LoadedLog,
+    imu_message: str,
+    source: tuple[int, int] | None,
+    interval_s: float,
+    declination_deg: float,
+    defaults: EstimatorConfig,
+    said: list[str],
+) -> dict[str, float]:
+    """The accelerometer's, the GPS velocity's and the compass's noise, from the log."""
+    imu, gps = _samples(log, imu_message, source), _samples(log, "GPS_RAW_INT", source)
+    out: dict[str, float] = {}
+    if len(gps) < 10 or len(imu) < 10 or interval_s <= 0:
+        said.append("noises: our boat's (too few IMU and GPS samples to measure them)")
+        return out
+    t_gps = np.array([g["t_usec"] for g in gps]) / 1e6
+    speed = np.array([g["vel"] for g in gps]) / 100.0
+    t_imu = np.array([i["t_usec"] for i in imu]) / 1e6
+    moving = np.interp(t_imu, t_gps, speed) > 0.5
+    accel = np.array([(i["xacc"], i["yacc"]) for i in imu], dtype=np.float64) * G_PER_MILLI
+    if moving.sum() > 10:
+        spread = float(np.sqrt(np.sum(np.var(accel[moving], axis=0))))
+        density = spread * math.sqrt(interval_s)
+        if density > defaults.accel_noise_mps2_rthz:
+            out["accel_noise_mps2_rthz"] = density
+            said.append(
+                f"accelerometer noise {density:.2f} m/s^2/rtHz: its samples' spread in motion "
+                f"({spread:.2f} m/s^2) over the {interval_s * 1e3:.0f} ms it is logged at"
+            )
+    vel_acc = np.array([g["vel_acc"] for g in gps if g["vel_acc"] > 0]) / 1000.0
+    if len(vel_acc) > 10:
+        rms = float(np.sqrt(np.mean(vel_acc**2)))
+        if rms > defaults.gps_vel_std_mps:
+            out["gps_vel_std_mps"] = rms
+            said.append(f"GPS velocity noise {rms:.2f} m/s: the receiver's vel_acc, RMS")
+    mag_std = _compass_vs_course_deg(imu, gps, t_imu, t_gps, speed, declination_deg)
+    if mag_std is not None and mag_std > defaults.mag_heading_std_deg:
+        # At most the uncertainty the estimator gives a heading reset to the compass: a
+        # compass worse than that is still the only absolute heading it has.
+        out["mag_heading_std_deg"] = min(mag_std, defaults.mag_reset_yaw_std_deg)
+        said.append(
+            f"compass heading noise {out['mag_heading_std_deg']:.0f} deg: its RMS difference "
+            f"from the GPS course running straight above {MOVING_MPS:g} m/s"
+        )
+    return out
+
+
+G_PER_MILLI = 9.80665 / 1000.0  # ArduPilot's mG
+
+
+def _samples(log: LoadedLog, name: str, source: tuple[int, int] | None) -> list[dict[str, float]]:
+    """The fields of `name` from `source` (3D fixes only for GPS), with `t_usec`."""
+    spec = SPECS_BY_NAME.get(name)
+    if spec is None:
+        return []
+    out = []
+    index = log.index
+    wanted = index.msgids == spec.msgid
+    if source is not None:
+        wanted &= index.sources == (source[0] << 8 | source[1])
+    keep = set(np.flatnonzero(wanted).tolist())
+    for k, (_stamp, raw) in enumerate(index.reader):
+        if k >= len(index):
+            break
+        if k not in keep:
+            continue
+        f = fields_of(raw)
+        if name.startswith("GPS") and f["fix_type"] < 3:
+            continue
+        f["t_usec"] = f["time_usec"] if "time_usec" in f else f["time_boot_ms"] * 1000
+        out.append(f)
+    return out
+
+
+def _compass_vs_course_deg(
+    imu: list[dict[str, float]],
+    gps: list[dict[str, float]],
+    t_imu: np.ndarray,
+    t_gps: np.ndarray,
+    speed: np.ndarray,
+    declination_deg: float,
+) -> float | None:
+    """The compass heading's RMS difference from the GPS course where the course is steady
+    and the speed high (the heading the compass gives levelled on the accelerometer)."""
+    course = np.unwrap(np.radians([g["cog"] / 100.0 for g in gps]))
+    dt = np.diff(t_gps)
+    step = np.divide(np.diff(course), dt, out=np.full(len(dt), np.inf), where=dt > 0)
+    rate = np.degrees(np.abs(np.concatenate(([np.inf], step))))  # from the previous fix
+    fast = (speed > MOVING_MPS) & (rate < STRAIGHT_DEG_S)
+    if fast.sum() < 20:
+        return None
+    mag = np.array([(i["xmag"], i["ymag"], i["zmag"]) for i in imu], dtype=np.float64)
+    acc = np.array([(i["xacc"], i["yacc"], i["zacc"]) for i in imu], dtype=np.float64)
+    roll = np.arctan2(-acc[:, 1], -acc[:, 2])
+    pitch = np.arctan2(acc[:, 0], np.hypot(acc[:, 1], acc[:, 2]))
+    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    xh = mag[:, 0] * cp + mag[:, 1] * sr * sp + mag[:, 2] * cr * sp
+    yh = mag[:, 1] * cr - mag[:, 2] * sr
+    heading = np.unwrap(np.arctan2(-yh, xh)) + math.radians(declination_deg)
+    at = t_gps[fast]
+    inside = (at >= t_imu[0]) & (at <= t_imu[-1])
+    diff = np.interp(at[inside], t_imu, heading) - course[fast][inside]
+    diff = (diff + math.pi) % (2 * math.pi) - math.pi
+    return float(np.degrees(np.sqrt(np.mean(diff**2)))) if len(diff) else None
 
 
 def _declination_deg(log: LoadedLog, params: dict[str, float], said: list[str]) -> float:

@@ -14,7 +14,14 @@ from typing import Any
 from autopilot.replay.load import LoadedLog
 from autopilot.replay.rerun import RerunResult, finite_or_none
 from autopilot.replay.setup import Setup
-from autopilot.replay.tracks import Path2D, headings, positions, track_path, versus
+from autopilot.replay.tracks import (
+    Path2D,
+    at_common_times,
+    headings,
+    positions,
+    track_path,
+    versus,
+)
 from drivers.geo import LocalFrame
 
 OPEN_LOOP = (
@@ -34,13 +41,20 @@ def comparisons(result: RerunResult) -> dict[str, Any]:
     truth_pos = _pos(refs.truth_position, frame)
     truth_hdg = headings(refs.truth_heading) if len(refs.truth_heading) else None
     gps = _pos(refs.gps, frame) or _pos(refs.sim_gps, frame)
+    # Every figure against one reference on the same instants (autopilot/replay/tracks.py).
+    at_log = None if log_pos is None else at_common_times(log_pos, ours, gps)
+    at_truth = None if truth_pos is None else at_common_times(truth_pos, ours, gps, log_pos)
     out = {
-        "estimator_vs_log": versus(log_pos, ours, log_hdg, ours),
-        "estimator_vs_truth": versus(truth_pos, ours, truth_hdg, ours),
-        "log_estimate_vs_truth": versus(truth_pos, log_pos, truth_hdg, log_hdg),
-        "gps_vs_log": versus(log_pos, gps),
-        "gps_vs_truth": versus(truth_pos, gps),
+        "estimator_vs_log": versus(at_log, ours, log_hdg, ours),
+        "estimator_vs_truth": versus(at_truth, ours, truth_hdg, ours),
+        "log_estimate_vs_truth": versus(at_truth, log_pos, truth_hdg, log_hdg),
+        "gps_vs_log": versus(at_log, gps),
+        "gps_vs_truth": versus(at_truth, gps),
+        # Ours wherever it had an estimate (dead reckoning through a GPS gap included).
+        "estimator_vs_log_every_instant": versus(log_pos, ours),
     }
+    if refs.log_excluded:
+        out["log_estimate_not_its_filter"] = refs.log_excluded
     if refs.truth_from:
         for key in ("estimator_vs_truth", "log_estimate_vs_truth", "gps_vs_truth"):
             if out[key] is not None:

@@ -8,10 +8,12 @@ ArduPilot's EKF3 in its logs, our live estimate in ours), its raw GPS fixes
 (SIMSTATE, which carries no time and is dated when it passes; our simulator's
 HIL_STATE_QUATERNION).
 
-The comparison method, one for every pair: at each time of the reference
-series, the other series is interpolated linearly between its two samples
+The comparison method, one for every pair: at each time of the reference series
+where every series compared with it has a value (our estimate, the raw GPS and,
+against the truth, the log's estimate: all are judged on the same instants), the other series is interpolated linearly between its two samples
 around that time (headings unwrapped first), and compared only where both of
-those samples are within `MAX_BRACKET_S` of it; the horizontal distance and the
+those samples are within `MAX_BRACKET_S` of it; the log's estimate is a reference
+only while its own EKF_STATUS_REPORT says it is one (see `_log_valid`); the horizontal distance and the
 heading difference (wrapped to +-180 deg) give the RMS, the median and the
 largest. Our estimate and the raw GPS are held to the log's estimate by this
 same method, so the two figures say which of them is closer to it.
@@ -33,6 +35,10 @@ from drivers.mavlink import SPECS_BY_NAME, RawPacket
 
 MAX_BRACKET_S = 1.0
 GPS_MIN_FIX = 3  # 3D fixes and better (DGPS, RTK): what the estimator itself accepts
+# EKF_STATUS_REPORT flags (MAVLink's ESTIMATOR_STATUS_FLAGS).
+EKF_ATTITUDE = 1
+EKF_POS_HORIZ_ABS = 16
+EKF_CONST_POS_MODE = 128
 
 
 @dataclass
@@ -80,7 +86,8 @@ _GPI, _ATT, _GPS, _HIL_GPS = _id("GLOBAL_POSITION_INT"), _id("ATTITUDE"), _id("G
     "HIL_GPS"
 )
 _SIMSTATE, _HSQ = _id("SIMSTATE"), _id("HIL_STATE_QUATERNION")
-VEHICLE_REFERENCES = frozenset({_GPI, _ATT, _GPS})
+_EKF_STATUS = _id("EKF_STATUS_REPORT")
+VEHICLE_REFERENCES = frozenset({_GPI, _ATT, _GPS, _EKF_STATUS})
 SIMULATOR_REFERENCES = frozenset({_HIL_GPS, _HSQ})
 TRUTH_REFERENCES = frozenset({_SIMSTATE})
 
@@ -94,13 +101,19 @@ class References:
     truth_position: Series2D = field(default_factory=Series2D)
     truth_heading: Series2D = field(default_factory=Series2D)
     truth_from: str = ""
+    ekf_flags: int | None = None  # the log's latest EKF_STATUS_REPORT flags (None: none yet)
+    log_excluded: int = 0  # positions and headings logged while the log's filter was not valid
 
     def take(self, raw: RawPacket, now_usec: int, boot_offset_usec: int = 0) -> None:
         """One reference message; `now_usec` dates one without a time (SIMSTATE), and
         `boot_offset_usec` carries the sender's time since boot onto the re-run's clock."""
         msgid = raw.spec.msgid
         f = fields_of(raw)
-        if msgid == _GPI:
+        if msgid == _EKF_STATUS:
+            self.ekf_flags = int(f["flags"])
+        elif msgid in (_GPI, _ATT) and not self._log_valid(msgid):
+            self.log_excluded += 1
+        elif msgid == _GPI:
             if f["lat"] or f["lon"]:
                 t = f["time_boot_ms"] * 1000 + boot_offset_usec
                 self.log_position.add(t, f["lat"] * 1e-7, f["lon"] * 1e-7)
@@ -123,6 +136,21 @@ class References:
             t = f["time_usec"]
             self.truth_position.add(t, f["lat"] * 1e-7, f["lon"] * 1e-7)
             self.truth_heading.add(t, yaw)
+
+
+    def _log_valid(self, msgid: int) -> bool:
+        """Whether the log's filter said its position (or attitude) was its own estimate.
+
+        ArduPilot falls back from EKF3 to its DCM (position: the GPS itself) when EKF3 is
+        not usable, and EKF3 without GPS holds a constant position: GLOBAL_POSITION_INT is
+        then no filter's estimate to be compared with. EKF_STATUS_REPORT says which.
+        """
+        flags = self.ekf_flags
+        if flags is None:
+            return True  # a log without the report: every position counts
+        if msgid == _ATT:
+            return bool(flags & EKF_ATTITUDE)
+        return bool(flags & EKF_POS_HORIZ_ABS) and not flags & EKF_CONST_POS_MODE
 
 
 @dataclass(frozen=True)
@@ -171,6 +199,16 @@ def _bracketed(t: np.ndarray, at: np.ndarray) -> np.ndarray:
     inside = (at >= t[0]) & (at <= t[-1])
     close = (at - t[lo] <= MAX_BRACKET_S) & (t[hi] - at <= MAX_BRACKET_S)
     return inside & (close | exact)
+
+
+def at_common_times(reference: Path2D, *others: Path2D | None) -> Path2D:
+    """The reference's samples at the times every one of `others` has a value for."""
+    keep = np.ones(len(reference.t_s), dtype=bool)
+    for other in others:
+        if other is not None:
+            keep &= _bracketed(other.t_s, reference.t_s)
+    r = reference
+    return Path2D(r.t_s[keep], r.north_m[keep], r.east_m[keep], r.yaw_rad[keep])
 
 
 def position_differences(reference: Path2D, other: Path2D) -> np.ndarray:
