@@ -14,7 +14,10 @@ from pathlib import Path
 import pytest
 from replay_logs import UNIX_BASE_USEC, record, write_session
 
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
 from autopilot.replay.__main__ import PROG, main
+from drivers.mavlink import Encoder
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -49,7 +52,12 @@ def test_a_file_that_is_no_usable_log(
     path = tmp_path / "bad.tlog"
     if content is not None:
         path.write_bytes(content)
-    for extra in ([], ["--report", str(tmp_path / "out")], ["--to", "udpout:127.0.0.1:9"]):
+    for extra in (
+        [],
+        ["--report", str(tmp_path / "out")],
+        ["--to", "udpout:127.0.0.1:9"],
+        ["--rerun"],
+    ):
         assert why in _fails([str(path), *extra], capsys)
     assert not (tmp_path / "out").exists()  # no half-made report folder
 
@@ -64,12 +72,39 @@ def test_a_file_that_is_no_usable_log(
         (["--loop"], "--loop needs --to URL"),
         (["--speed", "2"], "--speed needs --to URL"),
         (["--to", "carrier-pigeon:home"], "carrier-pigeon"),
+        (["--rerun", "--param", "HDG_XX=2"], "no parameter HDG_XX"),
+        (["--rerun", "--param", "HDG_KP=fast"], "'fast' is not a number"),
+        (["--rerun", "--param", "HDG_KP=nan"], "not a finite number"),
+        (["--rerun", "--param", "HDG_KP=99"], "outside [0, 20]"),
+        (["--rerun", "--param", "SPD_FORM=0.5"], "must be a whole number"),
+        (["--rerun", "--param", "HDG_KP"], "expected NAME=VALUE"),
+        (["--refly", "--param", "=3"], "expected NAME=VALUE"),
+        (["--param", "HDG_KP=2"], "--param needs --rerun or --refly"),
+        (["--refly-dir", "x"], "--refly-dir needs --refly"),
     ],
 )
 def test_flags_that_do_not_fit(
     good_log: Path, capsys: pytest.CaptureFixture[str], argv: list[str], why: str
 ) -> None:
     assert why in _fails([str(good_log), *argv], capsys)
+
+
+def test_a_log_with_no_sensor_messages_cannot_be_rerun(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A ground station's log of a vehicle's telemetry alone: nothing to feed the vehicle."""
+    vehicle = Encoder(1, 1)
+    beat = mav.MAVLink_heartbeat_message(11, 3, 1, 4, 3, 3)
+    records = []
+    for i in range(40):
+        position = mav.MAVLink_global_position_int_message(i * 100, 379838000, 237275000,
+                                                           0, 0, 0, 0, 0, 0)  # fmt: skip
+        records += [record(UNIX_BASE_USEC + i * 100_000, vehicle.encode(m)) for m in (beat, position)]
+    path = tmp_path / "telemetry_only.tlog"
+    path.write_bytes(b"".join(records))
+    err = _fails([str(path), "--rerun"], capsys)
+    assert "no sensor messages to re-run" in err and "an IMU and a GPS is missing" in err
+    assert "no mission in the log to fly again" in _fails([str(path), "--refly"], capsys)
 
 
 def test_a_report_folder_that_cannot_be_made(
@@ -102,5 +137,6 @@ def test_the_summary_and_the_real_process(good_log: Path, tmp_path: Path) -> Non
         [sys.executable, "-m", "autopilot.replay", "--help"],
         cwd=ROOT, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
-    for flag in ("--to", "--speed", "--from", "--loop", "--report", "--json"):
+    for flag in ("--to", "--speed", "--from", "--loop", "--report", "--json", "--rerun",
+                 "--param", "--refly"):  # fmt: skip
         assert flag in helped.stdout

@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from autopilot.replay.load import LoadedLog, load
+from autopilot.replay.refly import REFLY_TYPES
 from autopilot.replay.setup import parse_changes
 from autopilot.replay.stream import ProgressLine, StreamResult, stream
 from drivers.cli import ArgumentParser, fail, finite_float, positive_float
@@ -24,8 +25,6 @@ from drivers.errors import JetpilotError
 from drivers.links import LinkError, parse_url
 
 PROG = "python -m autopilot.replay"
-# What a re-run and a refly read from the log besides the sensors (setup, the mission).
-REPLAY_TYPES = ("PARAM_VALUE", "MISSION_ITEM_INT", "MISSION_COUNT", "HOME_POSITION")
 
 
 class _UsageError(JetpilotError):
@@ -147,6 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 parser.error(f"{flag} needs --to URL")
     started = time.monotonic()
     try:
+        changes = parse_changes(args.param)  # before the log is read: one line if bad
         if args.report is not None:
             from autopilot.replay.report import write_report  # matplotlib: only when drawing
 
@@ -158,13 +158,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                     print(f"  not drawn: {name}: {why}")
             log = load(args.log) if args.to is not None else None
         else:
-            log = load(args.log, REPLAY_TYPES if args.rerun or args.refly else ())
+            log = load(args.log, REFLY_TYPES if args.refly else ())
             summary = log.summary()
         if args.rerun or args.refly:
             from autopilot.replay.whatif import refly, rerun  # the vehicle: only when re-run
 
-            changes = parse_changes(args.param)  # before the log is read: one line if bad
-            log = log or load(args.log, REPLAY_TYPES)
+            if log is None or (args.refly and not log.index.of("ATTITUDE")):
+                log = load(args.log, REFLY_TYPES if args.refly else ())
             if args.rerun:
                 summary |= rerun(log, changes, quiet=args.json)
             if args.refly:
