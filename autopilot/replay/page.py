@@ -67,6 +67,53 @@ def _facts(summary: dict[str, Any]) -> list[tuple[str, str]]:
     return [(k, str(v)) for k, v in rows]
 
 
+_COMPARISONS = (
+    ("estimator_vs_log", "our estimate vs the log's"),
+    ("gps_vs_log", "raw GPS vs the log's estimate"),
+    ("estimator_vs_truth", "our estimate vs truth"),
+    ("log_estimate_vs_truth", "the log's estimate vs truth"),
+    ("gps_vs_truth", "raw GPS vs truth"),
+)
+
+
+def _rerun_rows(summary: dict[str, Any]) -> list[str]:
+    """The re-run's section: outputs against the logged ones, the estimates side by side."""
+    rerun = summary.get("rerun")
+    if not rerun:
+        return []
+    out = ["<h2>Re-run through our estimator and controllers</h2>"]
+    if "not_rerun" in rerun:
+        return [*out, f'<p class="missing">Not re-run: {_e(rerun["not_rerun"])}.</p>']
+    diff = summary.get("outputs_max_abs_diff")
+    outputs = (
+        "none of ours in the log to compare"
+        if diff is None
+        else f"{rerun['answers_compared']} answers, largest difference {diff:g}"
+    )
+    out += [
+        f"<p>Fed {_e(rerun['imu'])} and {_e(rerun['gps'])}, from {_e(rerun['started_from'])};"
+        f" outputs: {_e(outputs)}. Compared on the same instants (autopilot/replay/tracks.py)."
+        "</p>",
+        "<table><tr><th></th><th>position RMS (m)</th><th>median (m)</th>"
+        "<th>heading RMS (°)</th><th>samples</th></tr>",
+    ]
+    for key, label in _COMPARISONS:
+        figures = summary.get(key)
+        if figures:
+            heading = figures.get("heading_rms_deg")
+            out.append(
+                f"<tr><th>{_e(label)}</th><td>{figures['position_rms_m']}</td>"
+                f"<td>{figures['position_median_m']}</td>"
+                f"<td>{'-' if heading is None else heading}</td><td>{figures['samples']}</td></tr>"
+            )
+    out.append("</table>")
+    if rerun.get("assumed"):
+        out.append("<p>Assumed:</p><ul>")
+        out += [f"<li>{_e(line)}</li>" for line in rerun["assumed"]]
+        out.append("</ul>")
+    return out
+
+
 def html_page(
     summary: dict[str, Any],
     pngs: dict[str, bytes],
@@ -83,6 +130,7 @@ def html_page(
         *(f"<tr><th>{_e(k)}</th><td>{_e(v)}</td></tr>" for k, v in _facts(summary)),
         "</table>",
     ]
+    out += _rerun_rows(summary)
     for name, label in TITLES.items():
         out.append(f"<h2>{_e(label)}</h2>")
         if name in pngs:

@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from autopilot.mode_numbers import MODE_NAMES
 from autopilot.replay.load import LoadedLog, load
+from autopilot.replay.reader import LogError
 from autopilot.replay.page import html_page
 from autopilot.replay.plots import PLOTS, Marks, ReportData, position_error_m
 from autopilot.replay.series import REPORT_TYPES, LogSeries, Series, extract
@@ -73,7 +74,7 @@ def write_report(log_path: str | Path, directory: str | Path) -> Report:
                 _write(path, drawn.savefig)
                 plots[name] = path
             bar.update(1)
-    summary = log.summary() | _report_summary(data, directory, plots, skipped)
+    summary = log.summary() | _report_summary(data, directory, plots, skipped) | _rerun(log)
     _write(directory / SUMMARY_NAME, lambda p: p.write_text(json.dumps(summary, indent=2) + "\n"))
     page = html_page(
         summary,
@@ -98,6 +99,17 @@ def report_data(log: LoadedLog) -> ReportData:
         heading_setpoint=heading_setpoint(ls, log.vehicle, log.timeline, ours),
         foreign=not ours,
     )
+
+
+def _rerun(log: LoadedLog) -> dict[str, Any]:
+    """The re-run's comparisons (our estimate against the log's, the truth's, the GPS's)
+    when the log has sensor messages to re-run; said when it has none."""
+    from autopilot.replay.whatif import rerun  # the vehicle: only when there is a log
+
+    try:
+        return rerun(log, quiet=True)
+    except LogError as exc:
+        return {"rerun": {"not_rerun": str(exc)}}
 
 
 def _bar(total: int, desc: str, unit: str) -> tqdm[Any]:
