@@ -11,6 +11,11 @@ and lazily, decoding only the six message types a report or a re-run asks for
 
 Without a LOG it reads ../shared/data/logs/uavlogviewer_flight_logs.tlog and
 car_rl_mav.tlog when they are there, else a log it makes with the scenario runner.
+
+Then the re-run's speed (`--rerun`: every sensor message through the vehicle
+again): the whole of it, reading and indexing the log included, on car_rl_mav.tlog
+(goal: under 10 s for its 829 s) and on a log of our own made by the scenario
+runner (its 30 ms frames, each one answered and compared), best of `--repeats`.
 """
 
 from __future__ import annotations
@@ -99,6 +104,27 @@ def our_scenario_log(work: Path) -> Path:
     return next((work / "logs").glob("*.tlog"))
 
 
+def rerun_time(path: Path) -> tuple[float, float, dict[str, object]]:
+    """(wall seconds, log seconds, the re-run's counts) of the whole re-run of `path`."""
+    from autopilot.replay.load import load
+    from autopilot.replay.whatif import rerun
+
+    start = time.perf_counter()
+    log = load(path)
+    summary = rerun(log, quiet=True)
+    wall = time.perf_counter() - start
+    return wall, log.timeline.duration_s, summary["rerun"]
+
+
+def print_reruns(paths: list[Path], repeats: int) -> None:
+    print(f"\n{'re-run':34} {'log s':>7} {'wall s':>7} {'x real time':>11} {'frames/batches':>15}")
+    for path in paths:
+        best = min((rerun_time(path) for _ in range(repeats)), key=lambda r: r[0])
+        wall, log_s, counts = best
+        units = counts["frames"] or counts["sample_batches"]
+        print(f"{path.name[:34]:34} {log_s:>7.1f} {wall:>7.2f} {log_s / wall:>10.0f}x {units:>15,}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("logs", nargs="*", type=Path, metavar="LOG")
@@ -123,6 +149,10 @@ def main() -> None:
             )
             if theirs_n != ours_n:
                 print(f"{'':34} (pymavlink returned {theirs_n:,} messages, BAD_DATA included)")
+        car = SHARED_LOGS / "car_rl_mav.tlog"
+        reruns = [car] if car.exists() and not args.logs else []
+        reruns.append(our_scenario_log(Path(tmp) / "own"))
+        print_reruns(reruns, args.repeats)
 
 
 if __name__ == "__main__":

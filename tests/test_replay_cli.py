@@ -12,9 +12,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from replay_logs import UNIX_BASE_USEC, record, write_session
-
 from pymavlink.dialects.v20 import ardupilotmega as mav
+from replay_logs import UNIX_BASE_USEC, record, write_session
 
 from autopilot.replay.__main__ import PROG, main
 from drivers.mavlink import Encoder
@@ -99,7 +98,9 @@ def test_a_log_with_no_sensor_messages_cannot_be_rerun(
     for i in range(40):
         position = mav.MAVLink_global_position_int_message(i * 100, 379838000, 237275000,
                                                            0, 0, 0, 0, 0, 0)  # fmt: skip
-        records += [record(UNIX_BASE_USEC + i * 100_000, vehicle.encode(m)) for m in (beat, position)]
+        records += [
+            record(UNIX_BASE_USEC + i * 100_000, vehicle.encode(m)) for m in (beat, position)
+        ]
     path = tmp_path / "telemetry_only.tlog"
     path.write_bytes(b"".join(records))
     err = _fails([str(path), "--rerun"], capsys)

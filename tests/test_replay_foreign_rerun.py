@@ -37,7 +37,11 @@ def test_on_a_real_drive_ours_is_closer_to_ekf3_than_the_raw_gps(car: dict[str, 
     assert ours["heading_rms_deg"] is not None and ours["heading_samples"] > 1500
     assert car["log_estimate_not_its_filter"] > 0  # ArduPilot's DCM fallback, left out
     rerun_info = car["rerun"]
-    assert (rerun_info["feed"], rerun_info["imu"], rerun_info["gps"]) == ("fc", "RAW_IMU", "GPS_RAW_INT")
+    assert (rerun_info["feed"], rerun_info["imu"], rerun_info["gps"]) == (
+        "fc",
+        "RAW_IMU",
+        "GPS_RAW_INT",
+    )
     assumed = " ".join(rerun_info["assumed"])
     assert "COMPASS_DEC" in assumed and "GPS latency" in assumed and "hard iron" in assumed
     assert car["outputs_max_abs_diff"] is None  # no outputs of ours in an ArduPilot log

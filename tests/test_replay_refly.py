@@ -33,15 +33,26 @@ def _run(*args: str) -> str:
 @pytest.fixture(scope="module")
 def logged(tmp_path_factory: pytest.TempPathFactory) -> Path:
     work = tmp_path_factory.mktemp("refly_src")
-    result = json.loads(_run("-m", "sitl.scenario", str(SCENARIO), "--json", "--work-dir", str(work)))
+    result = json.loads(
+        _run("-m", "sitl.scenario", str(SCENARIO), "--json", "--work-dir", str(work))
+    )
     assert result["mission_complete"], result
     return Path(result["tlog"])
 
 
 def test_a_worse_heading_gain_flies_a_worse_cross_track(logged: Path, tmp_path: Path) -> None:
     out = json.loads(
-        _run("-m", "autopilot.replay", str(logged), "--refly", "--param", "HDG_KP=0.5",
-             "--json", "--refly-dir", str(tmp_path))  # fmt: skip
+        _run(
+            "-m",
+            "autopilot.replay",
+            str(logged),
+            "--refly",
+            "--param",
+            "HDG_KP=0.5",
+            "--json",
+            "--refly-dir",
+            str(tmp_path),
+        )
     )
     refly = out["refly"]
     as_logged, changed = refly["as_logged"], refly["changed"]

@@ -13,6 +13,7 @@ About 6 s of wall time for the flight; each re-run 1-2 s.
 from __future__ import annotations
 
 import asyncio
+import itertools
 import json
 import subprocess
 import sys
@@ -87,9 +88,9 @@ def rerun_json(*args: str) -> dict[str, Any]:
 def _logged_modes(log: Path) -> list[int]:
     modes: list[int] = []
     for _t, hb in TlogReader(log).messages(["HEARTBEAT"]):
-        if (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1) and hb.base_mode & 128:
-            if not modes or modes[-1] != hb.custom_mode:
-                modes.append(int(hb.custom_mode))
+        ours = (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
+        if ours and hb.base_mode & 128 and (not modes or modes[-1] != hb.custom_mode):
+            modes.append(int(hb.custom_mode))
     return modes
 
 
@@ -99,7 +100,7 @@ def test_the_log_holds_what_the_rerun_must_reproduce(flown: tuple[Path, dict[str
     sets = [m for _t, m in TlogReader(log).messages(["PARAM_SET"])]
     assert [(m.param_id, m.param_value) for m in sets] == [("HDG_KP", NEW_HDG_KP)]
     fixes = [m.time_usec for _t, m in TlogReader(log).messages(["HIL_GPS"]) if m.fix_type >= 3]
-    assert max(b - a for a, b in zip(fixes, fixes[1:], strict=False)) > 7_000_000  # the outage
+    assert max(b - a for a, b in itertools.pairwise(fixes)) > 7_000_000  # the outage
     assert links_path(log).exists() and start_path(log).exists()
 
 

@@ -103,9 +103,7 @@ def plan(log: LoadedLog) -> Feed:
     imu = _first_present(index.msgids[fc_in], FC_IMUS)
     gps = _first_present(index.msgids[fc_in], FC_GPS)
     if imu is None or gps is None:
-        lacks = " and ".join(
-            what for what, got in (("an IMU", imu), ("a GPS", gps)) if got is None
-        )
+        lacks = " and ".join(what for what, got in (("an IMU", imu), ("a GPS", gps)) if got is None)
         raise LogError(
             f"{log.path}: no sensor messages to re-run: {lacks} is missing (needs our "
             "simulator's HIL_SENSOR and HIL_GPS, or a flight controller's RAW_IMU, "

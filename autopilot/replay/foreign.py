@@ -101,7 +101,9 @@ def foreign_estimator(log: LoadedLog, feed: object) -> tuple[EstimatorConfig, li
         gps_delay_s=delay,
         imu_max_gap_s=gap,
         imu_timeout_s=timeout,
-        **noises,
+        accel_noise_mps2_rthz=noises.get("accel_noise_mps2_rthz", defaults.accel_noise_mps2_rthz),
+        gps_vel_std_mps=noises.get("gps_vel_std_mps", defaults.gps_vel_std_mps),
+        mag_heading_std_deg=noises.get("mag_heading_std_deg", defaults.mag_heading_std_deg),
     )
     return config, said
 

@@ -85,6 +85,4 @@ def load(
     origins = origins_module.classify(index, links, start)
     timeline = timeline_module.build(index, origins.vehicle)
     vehicle = gather(index, origins.vehicle)
-    return LoadedLog(
-        reader.path, index, origins, timeline, vehicle, start, links, tuple(notes)
-    )
+    return LoadedLog(reader.path, index, origins, timeline, vehicle, start, links, tuple(notes))

@@ -222,10 +222,20 @@ def refly_log(
     runs = {"as_logged": [], "changed": extra}
     procs = {
         name: subprocess.Popen(
-            [sys.executable, "-m", "sitl.scenario", str(scenario), "--json",
-             "--work-dir", str(work / name), *args],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "sitl.scenario",
+                str(scenario),
+                "--json",
+                "--work-dir",
+                str(work / name),
+                *args,
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         for name, args in runs.items()
     }
     results: dict[str, dict[str, Any]] = {}
@@ -292,7 +302,9 @@ def _energy(truth_csv: Path, from_s: float, to_s: float | None) -> float | None:
     return round(float(np.trapezoid(power, t[keep])), 1)
 
 
-def _plot(results: dict[str, dict[str, Any]], summary: dict[str, Any], text: str, path: Path) -> None:
+def _plot(
+    results: dict[str, dict[str, Any]], summary: dict[str, Any], text: str, path: Path
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -21,9 +21,9 @@ from tqdm import tqdm
 
 from autopilot.mode_numbers import MODE_NAMES
 from autopilot.replay.load import LoadedLog, load
-from autopilot.replay.reader import LogError
 from autopilot.replay.page import html_page
 from autopilot.replay.plots import PLOTS, Marks, ReportData, position_error_m
+from autopilot.replay.reader import LogError
 from autopilot.replay.series import REPORT_TYPES, LogSeries, Series, extract
 from autopilot.replay.setpoints import heading_setpoint, speed_setpoint, wrap_deg
 from drivers.errors import JetpilotError

@@ -52,7 +52,7 @@ from autopilot.clock import SteppedClock
 from autopilot.config import AutopilotConfig
 from autopilot.host import VehicleHost
 from autopilot.params import Params
-from autopilot.replay.feed import ANSWER, FC, HIL, SENSOR, STATION, Feed
+from autopilot.replay.feed import ANSWER, HIL, SENSOR, STATION, Feed
 from autopilot.replay.load import LoadedLog
 from autopilot.replay.reader import decode
 from autopilot.replay.tracks import (

@@ -44,7 +44,7 @@ def comparisons(result: RerunResult) -> dict[str, Any]:
     # Every figure against one reference on the same instants (autopilot/replay/tracks.py).
     at_log = None if log_pos is None else at_common_times(log_pos, ours, gps)
     at_truth = None if truth_pos is None else at_common_times(truth_pos, ours, gps, log_pos)
-    out = {
+    out: dict[str, Any] = {
         "estimator_vs_log": versus(at_log, ours, log_hdg, ours),
         "estimator_vs_truth": versus(at_truth, ours, truth_hdg, ours),
         "log_estimate_vs_truth": versus(at_truth, log_pos, truth_hdg, log_hdg),

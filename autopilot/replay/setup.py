@@ -74,7 +74,9 @@ def setup(log: LoadedLog, feed: Feed) -> Setup:
     if start is not None:
         params = {name: value for name, value in start.params.items() if name in _KNOWN}
         unknown = sorted(set(start.params) - set(params))
-        assumptions = [f"start record: {name} is not a parameter here, left out" for name in unknown]
+        assumptions = [
+            f"start record: {name} is not a parameter here, left out" for name in unknown
+        ]
         refused = [n for n, v in params.items() if _KNOWN[n].check(v) is not None]
         for name in refused:
             assumptions.append(f"start record: {name} = {params.pop(name)} refused, default used")

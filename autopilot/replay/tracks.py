@@ -10,11 +10,13 @@ HIL_STATE_QUATERNION).
 
 The comparison method, one for every pair: at each time of the reference series
 where every series compared with it has a value (our estimate, the raw GPS and,
-against the truth, the log's estimate: all are judged on the same instants), the other series is interpolated linearly between its two samples
-around that time (headings unwrapped first), and compared only where both of
-those samples are within `MAX_BRACKET_S` of it; the log's estimate is a reference
-only while its own EKF_STATUS_REPORT says it is one (see `_log_valid`); the horizontal distance and the
-heading difference (wrapped to +-180 deg) give the RMS, the median and the
+against the truth, the log's estimate: all are judged on the same instants), the
+other series is interpolated linearly between its two samples around that time
+(headings unwrapped first), and compared only where both of those samples are
+within `MAX_BRACKET_S` of it; the log's estimate is a reference only while its own
+EKF_STATUS_REPORT says it is one (see `References._log_valid`); the horizontal
+distance and the heading difference (wrapped to +-180 deg) give the RMS, the median
+and the
 largest. Our estimate and the raw GPS are held to the log's estimate by this
 same method, so the two figures say which of them is closer to it.
 """
@@ -82,8 +84,11 @@ def _id(name: str) -> int:
     return SPECS_BY_NAME[name].msgid
 
 
-_GPI, _ATT, _GPS, _HIL_GPS = _id("GLOBAL_POSITION_INT"), _id("ATTITUDE"), _id("GPS_RAW_INT"), _id(
-    "HIL_GPS"
+_GPI, _ATT, _GPS, _HIL_GPS = (
+    _id("GLOBAL_POSITION_INT"),
+    _id("ATTITUDE"),
+    _id("GPS_RAW_INT"),
+    _id("HIL_GPS"),
 )
 _SIMSTATE, _HSQ = _id("SIMSTATE"), _id("HIL_STATE_QUATERNION")
 _EKF_STATUS = _id("EKF_STATUS_REPORT")
@@ -136,7 +141,6 @@ class References:
             t = f["time_usec"]
             self.truth_position.add(t, f["lat"] * 1e-7, f["lon"] * 1e-7)
             self.truth_heading.add(t, yaw)
-
 
     def _log_valid(self, msgid: int) -> bool:
         """Whether the log's filter said its position (or attitude) was its own estimate.
@@ -259,4 +263,3 @@ def versus(
 def _r(x: Any, digits: int = 4) -> float | None:
     value = float(x)
     return round(value, digits) if math.isfinite(value) else None
-
