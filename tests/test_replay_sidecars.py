@@ -26,7 +26,6 @@ from autopilot.tlog_sidecars import (
     NO_LINK,
     SidecarError,
     links_path,
-    read_links,
     read_start,
     start_path,
 )
@@ -95,7 +94,7 @@ def test_each_record_is_marked_with_its_link_and_way(tmp_path: Path) -> None:
 
 def test_a_sidecar_out_of_step_is_used_up_to_where_it_agrees(tmp_path: Path) -> None:
     path = tmp_path / "run.tlog"
-    links, _sent = _write(path)
+    _write(path)
     data = bytearray(links_path(path).read_bytes())
     data[8 + 2 * 10 + 1] ^= 0xFF  # record 10's check byte
     links_path(path).write_bytes(bytes(data))
@@ -150,7 +149,7 @@ def test_a_hostile_start_record_is_one_line_and_the_log_still_reads(
     _write(path)
     record = json.loads(start_path(path).read_text())
     start_path(path).write_text(edit(record))  # type: ignore[operator]
-    with pytest.raises(SidecarError, match="start.json") as caught:
+    with pytest.raises(SidecarError, match=r"start\.json") as caught:
         read_start(path)
     assert why in str(caught.value) and "\n" not in str(caught.value)
     log = load(path)
