@@ -165,7 +165,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             if log is None or (args.refly and not log.index.of("ATTITUDE")):
                 log = load(args.log, REFLY_TYPES if args.refly else ())
-            if args.rerun:
+            # A report has re-run the log already; only a what-if needs another pass.
+            if args.rerun and (args.report is None or changes):
                 summary |= rerun(log, changes, quiet=args.json)
             if args.refly:
                 summary["refly"] = refly(log, changes, args.refly_dir, quiet=args.json)
