@@ -219,6 +219,34 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         "Consecutive overrunning control ticks before safe outputs",
         integral=True,
     ),
+    # Station keeping (issue 13): rest inside LOIT_RADIUS, return bow or stern first.
+    _p(
+        "LOIT_TYPE",
+        0,
+        0,
+        2,
+        "",
+        "Loiter return: 0 bow or stern first, whichever faces the point; 1 always bow first;"
+        " 2 always stern first (ArduPilot's LOIT_TYPE)",
+        integral=True,
+    ),
+    _p(
+        "LOIT_REST_MIN_S",
+        20.0,
+        0.0,
+        600.0,
+        "s",
+        "A rest inside LOIT_RADIUS shorter than this (current or wind pushed the boat out)"
+        " makes the next arrival hold the point with thrust; 0 always rests",
+    ),
+    _p(
+        "LOIT_HOLD_S",
+        120.0,
+        5.0,
+        3600.0,
+        "s",
+        "Holding the point with thrust this long, the boat tries resting again",
+    ),
 )
 
 

@@ -115,6 +115,8 @@ class GpsConfig:
     eph_m: float = bounded(1.5, lo=0.0, unit="m")
     epv_m: float = bounded(3.0, lo=0.0, unit="m")
     satellites: int = bounded(10, lo=0, hi=64)
+    # GPS_FIX_TYPE reported: 3 a 3D fix, 4 DGPS, 5 RTK float, 6 RTK fixed.
+    fix_type: int = bounded(3, lo=2, hi=6)
 
 
 @dataclass(frozen=True)

@@ -47,18 +47,21 @@ from drivers.links import LinkError, UdpLink
 from drivers.mavlink import MAVLinkMessage
 from drivers.tomlconfig import ConfigError
 from sitl.cli import Scenario, load_scenario
-from sitl.config import load_boat_config
+from sitl.config import BoatConfig, load_boat_config
 from sitl.ground_station import GCS_HEARTBEAT, GroundStation, command_long, heading_target
 from sitl.launch import Process, free_udp_port
 from sitl.scenario_metrics import (
     LegSpan,
     Truth,
+    corner_response,
     cross_track_stats,
     heading_rms_deg,
     heading_step_response,
     position_errors,
     position_rms,
     read_truth,
+    samples_cross_track_stats,
+    station_activity,
     station_keeping,
 )
 from sitl.scenario_plan import GuidedStep, Plan, Waypoint, load_plan, mission_items
@@ -88,6 +91,7 @@ class Observed:
     mission_ack: int | None = None
     engaged_usec: int | None = None
     complete_usec: int | None = None
+    armable_usec: int | None = None  # when SYS_STATUS first said the pre-arm checks pass
 
 
 class Runner:
@@ -121,6 +125,8 @@ class Runner:
             params.append("FS_GCS_ENABLE=2")
         self.params = [*params, *extra_params]
         self.failure: str | None = None
+        # What the simulated boat is (jets, nozzle travel), for the station-keeping figures.
+        self.boat_config: BoatConfig = load_boat_config(boat or scenario.boat)
         self._gs: GroundStation | None = None
         self._sim: Process | None = None
         self._autopilot: Process | None = None
@@ -389,6 +395,9 @@ class Runner:
             obs.gps.append((int(msg.time_usec), n, e))
         elif kind == "MISSION_ITEM_REACHED":
             obs.reached.setdefault(int(msg.seq), gs.time_usec)
+        elif kind == "SYS_STATUS":
+            if obs.armable_usec is None and gs.armable:
+                obs.armable_usec = gs.time_usec
         elif kind == "STATUSTEXT":
             obs.statustext.append(msg.text)
         elif kind == "COMMAND_ACK":
@@ -425,6 +434,7 @@ class Runner:
                 end_usec = self._end_usec(int(truth.time_usec[-1]))
         if truth is not None and truth.time_usec.size and obs.engaged_usec is not None:
             metrics = self._metrics(truth, obs.engaged_usec, end_usec)
+            metrics |= self._startup(truth, summary)
         sim_time = end_usec * 1e-6
         result |= {
             "cross_track_rms_m": metrics.get("cross_track_rms_m"),
@@ -463,8 +473,17 @@ class Runner:
         out: dict[str, Any] = {}
         if self.nav_seqs:
             legs_end = obs.complete_usec if obs.complete_usec is not None else end
-            xt_rms, xt_max, _ = cross_track_stats(truth, self._legs(truth, start, legs_end))
+            legs = self._legs(truth, start, legs_end)
+            xt_rms, xt_max, _ = cross_track_stats(truth, legs)
             out["cross_track_rms_m"], out["cross_track_max_m"] = _round(xt_rms), _round(xt_max)
+            est_rms, est_max, _ = samples_cross_track_stats(positions, legs)
+            out["cross_track_est_rms_m"] = _round(est_rms)
+            out["cross_track_est_max_m"] = _round(est_max)
+            corners = []
+            for before, after in zip(legs, legs[1:], strict=False):
+                seq = self.nav_seqs[len(corners)]
+                corners.append({"seq": seq} | corner_response(truth, before, after))
+            out["corners"] = corners
         pos_rms, _ = position_rms(truth, positions)
         hdg_rms, _ = heading_rms_deg(truth, [a for a in obs.attitudes if start <= a[0] <= end])
         gps_rms, _ = position_rms(truth, [g for g in obs.gps if start <= g[0] <= end])
@@ -488,6 +507,37 @@ class Runner:
             out["loiter_max_distance_m"] = _round(max_d)
             out["loiter_rms_distance_m"] = _round(rms_d)
             out["loiter_observed_s"] = round(seconds, 3)
+            activity = station_activity(
+                truth,
+                obs.complete_usec,
+                obs.complete_usec + round(self.plan.hold_after_s * 1e6),
+                self.boat_config.waterjet.count,
+                math.radians(self.boat_config.nozzle.max_angle_deg),
+            )
+            out |= {f"loiter_{key}": value for key, value in activity.items()}
+        return out
+
+    def _startup(self, truth: Truth, summary: dict[str, Any]) -> dict[str, Any]:
+        """The estimate before arming: when it became armable, its heading error from then
+        until 15 s after engaging, and what the filter rejected or reset over the run."""
+        obs = self.observed
+        counters: dict[str, int] = summary.get("estimator_counters", {})
+        out: dict[str, Any] = {
+            "armable_at_s": None if obs.armable_usec is None else round(obs.armable_usec * 1e-6, 3),
+            "gps_rejections": sum(counters.get(k, 0) for k in ("gps_pos_gated", "gps_vel_gated")),
+            "gps_resets": sum(counters.get(k, 0) for k in ("gps_pos_resets", "gps_vel_resets")),
+            "estimator_counters": counters,
+        }
+        if obs.armable_usec is not None and obs.engaged_usec is not None:
+            t0, t1 = obs.armable_usec, obs.engaged_usec + 15_000_000
+            window = [a for a in obs.attitudes if t0 <= a[0] <= t1]
+            if window:
+                t = np.array([a[0] for a in window], dtype=float)
+                _, _, yaw = truth.at(t)
+                error = np.remainder(np.array([a[1] for a in window]) - yaw + math.pi, math.tau)
+                out["heading_error_after_armable_max_deg"] = _round(
+                    float(np.degrees(np.max(np.abs(error - math.pi))))
+                )
         return out
 
     def _heading_steps(self, truth: Truth, end: int) -> list[dict[str, Any]]:

@@ -20,6 +20,10 @@ class Truth:
     north_m: np.ndarray
     east_m: np.ndarray
     yaw_rad: np.ndarray
+    # The actuators as they were (after their servos), per motor; None when not read.
+    bucket: np.ndarray | None = None
+    motor_current_a: np.ndarray | None = None
+    nozzle_rad: np.ndarray | None = None
 
     def at(self, time_usec: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Truth interpolated at the given times (yaw through its unit vector)."""
@@ -38,6 +42,9 @@ def read_truth(path: str | Path) -> Truth:
         north_m=np.asarray(data["north_m"]),
         east_m=np.asarray(data["east_m"]),
         yaw_rad=np.asarray(data["yaw_rad"]),
+        bucket=np.asarray(data["bucket"]),
+        motor_current_a=np.asarray(data["motor_current_a"]),
+        nozzle_rad=np.asarray(data["nozzle_rad"]),
     )
 
 
@@ -155,3 +162,129 @@ def station_keeping(
     d = np.hypot(truth.north_m[mask] - goal[0], truth.east_m[mask] - goal[1])
     seconds = (truth.time_usec[mask][-1] - truth.time_usec[mask][0]) * 1e-6
     return float(np.max(d)), float(np.sqrt(np.mean(d**2))), float(seconds)
+
+
+def samples_cross_track_stats(
+    samples: Sequence[tuple[int, float, float]], legs: Sequence[LegSpan]
+) -> tuple[float, float, int]:
+    """As `cross_track_stats`, for (time_usec, north_m, east_m) samples: the estimate's
+    cross-track error against the path, which is what the control loops achieved (they
+    see only the estimate); the truth's is what the user got, the GPS's error included."""
+    if not samples:
+        return math.nan, math.nan, 0
+    t, north, east = (np.asarray(column, dtype=float) for column in zip(*samples, strict=True))
+    errors = []
+    for leg in legs:
+        mask = (t >= leg.t0_usec) & (t <= leg.t1_usec)
+        if mask.any():
+            errors.append(cross_track(north[mask], east[mask], leg.start, leg.end))
+    if not errors:
+        return math.nan, math.nan, 0
+    all_errors = np.concatenate(errors)
+    return (
+        float(np.sqrt(np.mean(all_errors**2))),
+        float(np.max(np.abs(all_errors))),
+        int(all_errors.size),
+    )
+
+
+def _unit(start: tuple[float, float], end: tuple[float, float]) -> tuple[float, float]:
+    dn, de = end[0] - start[0], end[1] - start[1]
+    length = math.hypot(dn, de)
+    return (dn / length, de / length) if length > 0.0 else (0.0, 0.0)
+
+
+def corner_response(
+    truth: Truth, before: LegSpan, after: LegSpan, band_m: float = 1.0
+) -> dict[str, float | bool | None]:
+    """How the boat went round the corner between two legs, from the truth alone.
+
+    The corner is passed when the boat crosses the bisector of the turn at the
+    waypoint (half way round, whatever the guidance did): `corner_s` is that time.
+    `overshoot_m` is how far the boat went past the new leg, to the outside of the
+    turn, after it; `settle_s` is how long after it the boat was last more than
+    `band_m` from the new leg's line (`settled` False if it never came back within
+    it before the next waypoint). `speed_in_mps` is the true speed over ground 5 s
+    before the corner, `speed_min_mps` the least between then and 5 s after.
+    """
+    corner = after.start
+    ua, ub = _unit(before.start, before.end), _unit(after.start, after.end)
+    turn = ua[0] * ub[1] - ua[1] * ub[0]  # > 0 to starboard
+    turn_deg = math.degrees(math.atan2(turn, ua[0] * ub[0] + ua[1] * ub[1]))
+    empty: dict[str, float | bool | None] = {
+        "turn_deg": round(turn_deg, 1), "corner_s": None, "overshoot_m": None,
+        "settle_s": None, "settled": False, "speed_in_mps": None, "speed_min_mps": None,
+    }  # fmt: skip
+    t = truth.time_usec
+    mask = (t >= before.t0_usec) & (t <= after.t1_usec)
+    if not mask.any():
+        return empty
+    tt, n, e = t[mask], truth.north_m[mask], truth.east_m[mask]
+    progress = (n - corner[0]) * (ua[0] + ub[0]) + (e - corner[1]) * (ua[1] + ub[1])
+    passed = np.nonzero(progress >= 0.0)[0]
+    if not passed.size:
+        return empty
+    k = int(passed[0])
+    xte = cross_track(n[k:], e[k:], after.start, after.end)
+    outside = -math.copysign(1.0, turn) * xte if turn != 0.0 else np.abs(xte)
+    far = np.nonzero(np.abs(xte) > band_m)[0]
+    t_corner = tt[k]
+    settled = not far.size or int(far[-1]) < xte.size - 1
+    settle = (tt[k + int(far[-1])] - t_corner) * 1e-6 if far.size else 0.0
+    speed = _speed(tt, n, e)
+    near = (tt >= t_corner - 5e6) & (tt <= t_corner + 5e6)
+    before_k = int(np.searchsorted(tt, t_corner - 5e6))
+    return {
+        "turn_deg": round(turn_deg, 1),
+        "corner_s": round(t_corner * 1e-6, 3),
+        "overshoot_m": round(max(0.0, float(np.max(outside))), 3),
+        "settle_s": round(float(settle), 3),
+        "settled": bool(settled),
+        "speed_in_mps": round(float(speed[before_k]), 3),
+        "speed_min_mps": round(float(np.min(speed[near])), 3),
+    }
+
+
+def _speed(t: np.ndarray, north: np.ndarray, east: np.ndarray) -> np.ndarray:
+    """Speed over ground at each sample, by central differences of the position."""
+    if t.size < 2:
+        return np.zeros_like(t)
+    seconds = t * 1e-6
+    return np.hypot(np.gradient(north, seconds), np.gradient(east, seconds))
+
+
+def station_activity(
+    truth: Truth, t0_usec: int, t1_usec: int, motors: int, nozzle_max_rad: float
+) -> dict[str, float | int | None]:
+    """What holding station cost between t0 and t1, from the actuators' true positions.
+
+    A bucket reversal is one passage of the bucket through half travel (the thrust
+    changing direction); the motor is idle when it draws no current from the battery
+    (undriven, or coasting down); the charge is what all `motors` drew; the heading
+    turns are the whole turns in the span of the unwound heading (an orbit adds one a
+    lap, swinging to and fro adds none).
+    """
+    mask = (truth.time_usec >= t0_usec) & (truth.time_usec <= t1_usec)
+    if truth.bucket is None or truth.motor_current_a is None or truth.nozzle_rad is None:
+        raise ValueError("station_activity needs the truth's actuator columns")
+    if int(mask.sum()) < 2:
+        return {"bucket_reversals_per_min": None, "motor_idle_share": None, "charge_mah": None,
+                "current_mean_a": None, "heading_turns": None, "nozzle_saturated_share": None}
+    t = truth.time_usec[mask]
+    minutes = (t[-1] - t[0]) * 1e-6 / 60.0
+    down = truth.bucket[mask] > 0.5
+    reversals = int(np.count_nonzero(down[1:] != down[:-1]))
+    current = truth.motor_current_a[mask]
+    drawn = np.maximum(current, 0.0)
+    dt_s = np.diff(t) * 1e-6
+    charge_as = float(np.sum(0.5 * (drawn[1:] + drawn[:-1]) * dt_s)) * motors
+    yaw = np.unwrap(truth.yaw_rad[mask])
+    nozzle = np.abs(truth.nozzle_rad[mask])
+    return {
+        "bucket_reversals_per_min": round(reversals / minutes, 3),
+        "motor_idle_share": round(float(np.mean(current <= 0.0)), 4),
+        "charge_mah": round(charge_as / 3.6, 2),
+        "current_mean_a": round(float(np.mean(drawn)), 4),  # per motor
+        "heading_turns": int((float(np.max(yaw)) - float(np.min(yaw))) // (2.0 * math.pi)),
+        "nozzle_saturated_share": round(float(np.mean(nozzle >= 0.95 * nozzle_max_rad)), 4),
+    }

@@ -223,7 +223,7 @@ class Gps:
             vel_down_mps=c.vel_noise_mps * n[7],
             eph_m=c.eph_m,
             epv_m=c.epv_m,
-            fix_type=3,
+            fix_type=c.fix_type,
             satellites=c.satellites,
         )
 

@@ -30,6 +30,13 @@ AnyPID = PositionalPID | VelocityPID
 _SPEED_PARAMS = frozenset({"SPD_KP", "SPD_KI", "SPD_KD", "SPD_FORM"})
 _HEADING_PARAMS = frozenset({"HDG_KP", "HDG_KI", "HDG_KD", "HDG_FORM"})
 _RPM_PARAMS = frozenset({"RPM_KP", "RPM_KI"})
+# A large heading error that the boat is not turning out of (the wind or the current holds
+# its bow) raises the steering throttle: STEER_MIN_THR up to STEER_BOOST_MAX times, ramped
+# over STEER_BOOST_RAMP_S while the yaw rate towards the setpoint stays below
+# STEER_TURNING_RADPS, and back down as fast once it turns.
+STEER_BOOST_MAX = 2.0
+STEER_BOOST_RAMP_S = 2.0
+STEER_TURNING_RADPS = math.radians(10.0)
 
 
 @dataclass(slots=True)  # made every frame: a value, not frozen (drivers/samples.py)
@@ -135,6 +142,7 @@ class Controllers:
         self._astern = False
         self._heading_active = False
         self._rpm_active = False
+        self._steer_boost = 0.0  # STEER_MIN_THR's raise for a turn that will not come, 0..1
         self._speed_last: tuple[float, float] | None = None
         self._heading_last: tuple[float, float] | None = None
         self.speed_terms = _IDLE_TERMS
@@ -240,7 +248,9 @@ class Controllers:
             dt = (time_usec - self._last_time_usec) * 1e-6
         self._last_time_usec = time_usec
 
-        astern = setpoint.speed_mps < 0.0
+        # Negative is astern, and so is -0.0: astern with no speed wanted (a loiter
+        # turning before it backs up) keeps the bucket down rather than flicking it up.
+        astern = math.copysign(1.0, setpoint.speed_mps) < 0.0
         # Speed in the direction of travel wanted, so the same loop drives ahead and astern.
         speed_sp = abs(setpoint.speed_mps)
         measured = -speed_along_bow(nav) if astern else speed_along_bow(nav)
@@ -278,8 +288,16 @@ class Controllers:
             self.heading_terms = _IDLE_TERMS
         else:
             heading_error = wrap_pi(setpoint.yaw_rad - nav.yaw_rad)
-            if abs(heading_error) > math.radians(p["STEER_ERR_DEG"]):
-                throttle = max(throttle, p["STEER_MIN_THR"])
+            steer_err = math.radians(p["STEER_ERR_DEG"])
+            if abs(heading_error) > steer_err:
+                # A jet's turning moment is its thrust: no thrust, no turn.
+                turning = math.copysign(nav.yaw_rate_radps, heading_error) > STEER_TURNING_RADPS
+                step = dt * (STEER_BOOST_MAX - 1.0) / STEER_BOOST_RAMP_S
+                self._steer_boost += -step if turning else step
+                self._steer_boost = min(STEER_BOOST_MAX - 1.0, max(0.0, self._steer_boost))
+                throttle = max(throttle, p["STEER_MIN_THR"] * (1.0 + self._steer_boost))
+            else:
+                self._steer_boost = 0.0
             # The loop's output is the yaw effect wanted; the nozzle is its sign-flipped
             # image astern, so a bucket change carries the same effect over.
             yaw = nav.yaw_rad

@@ -150,7 +150,7 @@ class Navigator:
         if self.task is Task.HEADING and self._heading_sp is not None:
             return GuidanceOutput(self._heading_sp, tuple(events))
         if self.task is Task.LOITER and self._station is not None:
-            return self._loiter(nav, tuple(events))
+            return self._loiter(nav, time_usec, tuple(events))
         return GuidanceOutput(IDLE, tuple(events))
 
     def _arrive(self, leg: Leg, rtl: bool) -> None:
@@ -177,7 +177,7 @@ class Navigator:
             else:
                 self.hold()
             if self.task is Task.LOITER:
-                return self._loiter(nav, tuple(events))
+                return self._loiter(nav, time_usec, tuple(events))
             return GuidanceOutput(IDLE, tuple(events))
         if target.arrived:
             if self._station is None or (self._station.north_m, self._station.east_m) != (
@@ -185,7 +185,7 @@ class Navigator:
                 target.leg.end_e,
             ):
                 self._station = StationKeeper(target.leg.end_n, target.leg.end_e)
-            out = self._loiter(nav, tuple(events))
+            out = self._loiter(nav, time_usec, tuple(events))
             return GuidanceOutput(out.setpoint, out.events, None, out.distance_m, out.target_ne)
         self._station = None
         return self._follow(nav, target.leg, target.speed_mps, target.final, tuple(events))
@@ -217,10 +217,11 @@ class Navigator:
             (leg.end_n, leg.end_e),
         )
 
-    def _loiter(self, nav: NavState, events: tuple[GuidanceEvent, ...]) -> GuidanceOutput:
+    def _loiter(
+        self, nav: NavState, time_usec: int, events: tuple[GuidanceEvent, ...]
+    ) -> GuidanceOutput:
         assert self._station is not None
-        p = self._params
-        sp = self._station.update(nav, p["LOIT_RADIUS"], p["LOIT_KP"], p["LOIT_SPEED_MAX"])
+        sp = self._station.update(nav, self._params, time_usec)
         return GuidanceOutput(
             sp,
             events,
