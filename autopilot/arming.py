@@ -1,11 +1,18 @@
 """Pre-arm checks and the sensor freshness they (and the failsafes) read.
 
 A refused arm says why: the first failing check, in the order estimator,
-GPS fix, sensor freshness, mode. ARMING_CHECK=0 or a forced arm skips them.
+estimator innovations, GPS fix, sensor freshness, mode. ARMING_CHECK=0 or a
+forced arm skips them.
+
+The innovations check waits until every measurement the estimator has fused
+has passed its innovation gate for ARMING_INNOV_S: a filter just started (or
+just reset) reports healthy standard deviations before its state agrees with
+its sensors, and a boat armed then takes its first heading from a guess.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from autopilot.modes import ARMABLE_MODES, ModeMachine, mode_name
@@ -51,15 +58,30 @@ class SensorWatch:
 
 
 def arming_refusal(
-    params: Params, nav: NavState | None, sensors: SensorWatch, mode: int, time_usec: int
+    params: Params,
+    nav: NavState | None,
+    sensors: SensorWatch,
+    mode: int,
+    time_usec: int,
+    innovations_ok_s: float = math.inf,
 ) -> str | None:
-    """The first pre-arm check that fails, as a one-line reason; None when all pass."""
+    """The first pre-arm check that fails, as a one-line reason; None when all pass.
+
+    `innovations_ok_s` is how long the estimator's innovations have all passed their
+    gates (`Estimator.innovations_ok_s`); the default skips that check.
+    """
     if nav is None:
         return "PreArm: no position estimate yet"
     if not nav.position_healthy:
         return "PreArm: position estimate unhealthy"
     if not nav.heading_healthy:
         return "PreArm: heading estimate unhealthy"
+    settle_s = params["ARMING_INNOV_S"]
+    if innovations_ok_s < settle_s:
+        return (
+            f"PreArm: estimator settling, innovations within their gates for"
+            f" {innovations_ok_s:.1f} of {settle_s:g} s"
+        )
     if sensors.gps_fix_type < GPS_FIX_3D:
         return f"PreArm: GPS needs a 3D fix (fix type {sensors.gps_fix_type})"
     for sensor, silent in sensors.stale(params, time_usec):
@@ -77,10 +99,13 @@ def request_arm(
     sensors: SensorWatch,
     time_usec: int,
     force: bool = False,
+    innovations_ok_s: float = math.inf,
 ) -> str | None:
     """Arm unless a check fails (skipped when forced or ARMING_CHECK=0); the reason if not."""
     if not force and machine.params["ARMING_CHECK"]:
-        reason = arming_refusal(machine.params, nav, sensors, machine.mode, time_usec)
+        reason = arming_refusal(
+            machine.params, nav, sensors, machine.mode, time_usec, innovations_ok_s
+        )
         if reason is not None:
             return reason
     machine.set_armed(True)

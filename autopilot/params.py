@@ -247,6 +247,58 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         "s",
         "Holding the point with thrust this long, the boat tries resting again",
     ),
+    # Corners (issue 13): the turn begins before the waypoint, sharp ones slower.
+    _p(
+        "WP_TURN_RADIUS",
+        2.8,
+        0.0,
+        50.0,
+        "m",
+        "The boat's turning radius with the nozzle hard over (about the same at any speed"
+        " for a jet); the turn onto the next leg begins R tan(turn/2) early; 0 turns at the"
+        " waypoint",
+    ),
+    _p(
+        "WP_TURN_LAG",
+        1.2,
+        0.0,
+        10.0,
+        "s",
+        "The heading loop's delay into a turn: the turn also begins this long early",
+    ),
+    _p(
+        "WP_TURN_SPEED",
+        0.8,
+        0.1,
+        10.0,
+        "m/s",
+        "Speed through right-angle and sharper turns (never faster than the leg's)",
+    ),
+    _p(
+        "WP_TURN_ANGLE",
+        45.0,
+        0.0,
+        180.0,
+        "deg",
+        "Turns sharper than this slow down, down to WP_TURN_SPEED at 90 deg",
+    ),
+    _p(
+        "WP_TURN_BOOST",
+        0.4,
+        0.0,
+        5.0,
+        "m/s",
+        "Speed asked above the leg's while turning onto it: a jet turns with its thrust",
+    ),
+    # Start-up (issue 13).
+    _p(
+        "ARMING_INNOV_S",
+        3.0,
+        0.0,
+        60.0,
+        "s",
+        "Arming waits until every estimator innovation has passed its gate this long",
+    ),
 )
 
 

@@ -1,7 +1,7 @@
 """The vehicle: estimator, modes, guidance, loops and failsafes behind one face.
 
 `Vehicle` is the pure core the shell drives. Samples go in through `on_imu`,
-`on_gps`, `on_mag` and `on_rpm`; `tick(time_usec)` is one control cycle and
+`on_gps`, `on_mag`, `on_heading` and `on_rpm`; `tick(time_usec)` is one control cycle and
 returns the actuator command; the ground-station layer reaches it through the
 `VehicleApi` methods and reads `snapshot()`. Messages for the operator
 (refusals, failsafes, rejected samples) collect in `messages`, which the shell
@@ -34,7 +34,14 @@ from autopilot.modes import AUTO, HOLD, ManualInput, ModeMachine, VehicleOutput,
 from autopilot.params import Params
 from autopilot.types import NavState
 from drivers.geo import LocalFrame
-from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample, RpmSample
+from drivers.samples import (
+    ActuatorCommand,
+    GpsFix,
+    HeadingSample,
+    ImuSample,
+    MagSample,
+    RpmSample,
+)
 
 # MAV_SEVERITY values, kept here so the core need not import pymavlink.
 SEVERITY_CRITICAL = 2
@@ -85,6 +92,11 @@ class Vehicle:
     def on_mag(self, sample: MagSample) -> None:
         if self._valid("mag", self.estimator.on_mag(sample)):
             self.sensors.note_mag(sample)
+
+    def on_heading(self, sample: HeadingSample) -> None:
+        """A GPS compass's true heading (NMEA HDT/THS, a dual-antenna GPS): to the estimator,
+        which gates it as it does the magnetometer's; refusals are counted and said once."""
+        self._valid("heading", self.estimator.on_heading(sample))
 
     def on_gps(self, fix: GpsFix) -> None:
         if self._valid("gps", self.estimator.on_gps(fix)):
@@ -191,7 +203,14 @@ class Vehicle:
             return None
         if machine.armed:
             return None
-        reason = request_arm(machine, self.nav(), self.sensors, self._time_usec, force)
+        reason = request_arm(
+            machine,
+            self.nav(),
+            self.sensors,
+            self._time_usec,
+            force,
+            self.estimator.innovations_ok_s(self._time_usec),
+        )
         if reason is None:
             self.say(SEVERITY_INFO, "Armed" + (" (forced)" if force else ""))
         return reason
@@ -428,7 +447,14 @@ class Vehicle:
         )
 
     def _arming_refusal_now(self, machine: ModeMachine, nav: NavState | None) -> str | None:
-        return arming_refusal(self.params, nav, self.sensors, machine.mode, self._time_usec)
+        return arming_refusal(
+            self.params,
+            nav,
+            self.sensors,
+            machine.mode,
+            self._time_usec,
+            self.estimator.innovations_ok_s(self._time_usec),
+        )
 
     @staticmethod
     def servo_us(cmd: ActuatorCommand) -> tuple[int, ...]:

@@ -27,6 +27,7 @@ about a second whatever the scenario's length, reported as `startup_wall_s`.
 from __future__ import annotations
 
 import asyncio
+import itertools
 import json
 import math
 import signal
@@ -61,6 +62,7 @@ from sitl.scenario_metrics import (
     position_rms,
     read_truth,
     samples_cross_track_stats,
+    split_at_corners,
     station_activity,
     station_keeping,
 )
@@ -479,8 +481,8 @@ class Runner:
             est_rms, est_max, _ = samples_cross_track_stats(positions, legs)
             out["cross_track_est_rms_m"] = _round(est_rms)
             out["cross_track_est_max_m"] = _round(est_max)
-            corners = []
-            for before, after in zip(legs, legs[1:], strict=False):
+            corners: list[dict[str, Any]] = []
+            for before, after in itertools.pairwise(legs):
                 seq = self.nav_seqs[len(corners)]
                 corners.append({"seq": seq} | corner_response(truth, before, after))
             out["corners"] = corners
@@ -552,7 +554,9 @@ class Runner:
         return out
 
     def _legs(self, truth: Truth, start_usec: int, end_usec: int) -> list[LegSpan]:
-        """Each leg from the previous waypoint (or where AUTO began) to the next, in its span."""
+        """Each leg from the previous waypoint (or where AUTO began) to the next, in its span:
+        from where the boat passed the corner before it to where it passed the one after
+        (`split_at_corners`), the last to where the autopilot reached its end."""
         n0, e0, _ = truth.at(np.array([float(start_usec)]))
         previous = (float(n0[0]), float(e0[0]))
         t0 = start_usec
@@ -563,7 +567,7 @@ class Runner:
             if seq not in self.observed.reached:
                 break
             previous, t0 = (wp.north_m, wp.east_m), t1
-        return legs
+        return split_at_corners(truth, legs)
 
 
 def _round(x: float) -> float | None:

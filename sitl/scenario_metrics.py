@@ -194,18 +194,57 @@ def _unit(start: tuple[float, float], end: tuple[float, float]) -> tuple[float, 
     return (dn / length, de / length) if length > 0.0 else (0.0, 0.0)
 
 
+def corner_passed_usec(truth: Truth, before: LegSpan, after: LegSpan) -> int | None:
+    """When the boat crossed the bisector of the corner between two legs (half way round),
+    between the start of `before` and the end of `after`; None if it did not."""
+    ua, ub = _unit(before.start, before.end), _unit(after.start, after.end)
+    corner = after.start
+    t = truth.time_usec
+    mask = (t >= before.t0_usec) & (t <= after.t1_usec)
+    progress = (truth.north_m[mask] - corner[0]) * (ua[0] + ub[0]) + (
+        truth.east_m[mask] - corner[1]
+    ) * (ua[1] + ub[1])
+    passed = np.nonzero(progress >= 0.0)[0]
+    return int(t[mask][passed[0]]) if passed.size else None
+
+
+def split_at_corners(truth: Truth, legs: Sequence[LegSpan]) -> list[LegSpan]:
+    """The legs with each boundary moved to where the boat passed the corner.
+
+    The autopilot moves to the next leg when it accepts the waypoint, which with a
+    turn begun early is metres before the corner: scored from then, the new leg
+    would count the corner's inside as cross-track error. Half way round the
+    corner, on its bisector, the boat is as far from one leg as from the other.
+    """
+    out = list(legs)
+    for i in range(len(out) - 1):
+        passed = corner_passed_usec(truth, out[i], out[i + 1])
+        if passed is not None and out[i].t0_usec <= passed <= out[i + 1].t1_usec:
+            a, b = out[i], out[i + 1]
+            out[i] = LegSpan(a.start, a.end, a.t0_usec, passed)
+            out[i + 1] = LegSpan(b.start, b.end, passed, b.t1_usec)
+    return out
+
+
 def corner_response(
-    truth: Truth, before: LegSpan, after: LegSpan, band_m: float = 1.0
+    truth: Truth,
+    before: LegSpan,
+    after: LegSpan,
+    band_m: float = 1.0,
+    hold_s: float = 5.0,
+    horizon_s: float = 20.0,
 ) -> dict[str, float | bool | None]:
     """How the boat went round the corner between two legs, from the truth alone.
 
     The corner is passed when the boat crosses the bisector of the turn at the
     waypoint (half way round, whatever the guidance did): `corner_s` is that time.
-    `overshoot_m` is how far the boat went past the new leg, to the outside of the
-    turn, after it; `settle_s` is how long after it the boat was last more than
-    `band_m` from the new leg's line (`settled` False if it never came back within
-    it before the next waypoint). `speed_in_mps` is the true speed over ground 5 s
-    before the corner, `speed_min_mps` the least between then and 5 s after.
+    Within `horizon_s` after it (and before the next waypoint), `overshoot_m` is
+    how far the boat went past the new leg, to the outside of the turn, and
+    `settle_s` how long it took to be back within `band_m` of the new leg's line to
+    stay there for `hold_s` (`settled` False if it never did). Later wander, the
+    GPS's bias taking the boat off the line, belongs to the leg, not the corner.
+    `speed_in_mps` is the speed over ground 5 s before the corner, `speed_min_mps`
+    the least within 5 s of it.
     """
     corner = after.start
     ua, ub = _unit(before.start, before.end), _unit(after.start, after.end)
@@ -225,21 +264,32 @@ def corner_response(
     if not passed.size:
         return empty
     k = int(passed[0])
+    t_corner = tt[k]
+    window = tt[k:] <= t_corner + horizon_s * 1e6
     xte = cross_track(n[k:], e[k:], after.start, after.end)
     outside = -math.copysign(1.0, turn) * xte if turn != 0.0 else np.abs(xte)
-    far = np.nonzero(np.abs(xte) > band_m)[0]
-    t_corner = tt[k]
-    settled = not far.size or int(far[-1]) < xte.size - 1
-    settle = (tt[k + int(far[-1])] - t_corner) * 1e-6 if far.size else 0.0
+    within = np.abs(xte) <= band_m
+    settle: float | None = None
+    hold_usec = hold_s * 1e6
+    start = None
+    for i, inside in enumerate(within.tolist()):
+        if not inside:
+            start = None
+            continue
+        if start is None:
+            start = i
+        if tt[k + i] - tt[k + start] >= hold_usec:
+            settle = (tt[k + start] - t_corner) * 1e-6
+            break
     speed = _speed(tt, n, e)
     near = (tt >= t_corner - 5e6) & (tt <= t_corner + 5e6)
     before_k = int(np.searchsorted(tt, t_corner - 5e6))
     return {
         "turn_deg": round(turn_deg, 1),
         "corner_s": round(t_corner * 1e-6, 3),
-        "overshoot_m": round(max(0.0, float(np.max(outside))), 3),
-        "settle_s": round(float(settle), 3),
-        "settled": bool(settled),
+        "overshoot_m": round(max(0.0, float(np.max(outside[window]))), 3),
+        "settle_s": None if settle is None else round(settle, 3),
+        "settled": settle is not None,
         "speed_in_mps": round(float(speed[before_k]), 3),
         "speed_min_mps": round(float(np.min(speed[near])), 3),
     }

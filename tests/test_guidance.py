@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -11,6 +12,7 @@ from autopilot.guidance import (
     Leg,
     MissionComplete,
     Navigator,
+    StationState,
     Task,
     WaypointReached,
     los_course,
@@ -123,7 +125,7 @@ def test_first_leg_starts_where_the_boat_was() -> None:
 
 
 def test_acceptance_radius_reaches_and_advances() -> None:
-    p = Params(overrides={"WP_RADIUS": 3.0})
+    p = Params(overrides={"WP_RADIUS": 3.0, "WP_TURN_RADIUS": 0.0})  # no early turn
     navigator = Navigator(p, FRAME)
     navigator.set_mission([wp(0, 0, 0), wp(1, 30.0, 0.0), wp(2, 30.0, 30.0)])
     boat = KinematicBoat()
@@ -222,7 +224,7 @@ def test_end_of_mission_loiters_or_holds(behave: int) -> None:
         assert navigator.task is Task.LOITER
         assert last.target_ne == pytest.approx((20.0, 0.0))
         assert math.hypot(boat.n - 20.0, boat.e) < Params()["LOIT_RADIUS"]
-        assert not last.setpoint.idle
+        assert last.setpoint.idle  # inside the radius it rests, the motor idle
     else:
         assert navigator.task is Task.HOLD
         assert last.setpoint.idle
@@ -271,20 +273,63 @@ def test_mission_rtl_item_returns_home() -> None:
     assert math.hypot(boat.n, boat.e) < 2.5
 
 
-def test_station_keeping_holds_against_current_and_backs_up_on_overshoot() -> None:
+def test_station_keeping_rests_inside_the_radius_in_still_water() -> None:
+    navigator = Navigator(Params(), FRAME)
+    boat = KinematicBoat(n=0.5, e=0.5)
+    navigator.loiter_at(0.0, 0.0)
+    outs = run(navigator, boat, 120)
+    assert all(o.setpoint.idle for o in outs)
+    assert navigator._station is not None and navigator._station.state is StationState.REST
+
+
+def test_station_keeping_in_a_current_returns_bow_first_then_holds_without_the_bucket() -> None:
     p = Params()
     navigator = Navigator(p, FRAME)
-    boat = KinematicBoat(n=0.0, e=0.0, current=(0.0, 0.3))  # water flows east at 0.3 m/s
+    # Water flows east at 0.3 m/s; the boat faces west, into it.
+    boat = KinematicBoat(n=0.0, e=0.0, yaw=-math.pi / 2, current=(0.0, 0.3))
     navigator.loiter_at(0.0, 0.0)
-    outs = run(navigator, boat, 200)
-    dists = [o.distance_m for o in outs[-1000:]]
-    assert max(dists) < p["LOIT_RADIUS"]
-    # Overshoot: the target is 1 m behind a boat facing north: it reverses, not turn round.
+    outs = run(navigator, boat, 300)
+    station = navigator._station
+    assert station is not None
+    # It rested, was pushed out, came back bow first and now holds the point with thrust.
+    assert any(o.setpoint.idle for o in outs[:200])
+    assert station.state in (StationState.HOLD, StationState.RETURN)
+    assert all(o.setpoint.speed_mps >= 0.0 for o in outs)  # never astern, never the bucket
+    assert max(o.distance_m for o in outs[-1500:]) < p["LOIT_RADIUS"] + 0.5
+
+
+def test_a_point_dead_astern_is_backed_up_to_without_turning_round() -> None:
+    navigator = Navigator(Params(), FRAME)
     navigator.loiter_at(0.0, 0.0)
-    still = KinematicBoat(n=1.0, e=0.0, yaw=0.0)
-    out = navigator.update(still.nav(), 0)
-    assert out.setpoint.speed_mps < 0.0
+    boat = KinematicBoat(n=3.0, e=0.0, yaw=0.0)  # facing north, the point 3 m astern
+    out = navigator.update(boat.nav(), 0)
+    assert math.copysign(1.0, out.setpoint.speed_mps) < 0.0  # astern (bucket down)
     assert out.setpoint.yaw_rad == pytest.approx(0.0, abs=1e-9)
+    outs = run(navigator, boat, 60)
+    assert math.hypot(boat.n, boat.e) < Params()["LOIT_RADIUS"]
+    assert abs(boat.yaw) < math.radians(20.0)  # it backed up, it did not turn round
+    # LOIT_TYPE 1 (ArduPilot's "always face bow towards target point"): it turns instead.
+    navigator = Navigator(Params(overrides={"LOIT_TYPE": 1}), FRAME)
+    navigator.loiter_at(0.0, 0.0)
+    out = navigator.update(KinematicBoat(n=3.0, e=0.0, yaw=0.0).nav(), 0)
+    assert out.setpoint.speed_mps >= 0.0
+    assert abs(out.setpoint.yaw_rad) == pytest.approx(math.pi, abs=1e-6)
+    assert outs[-1].setpoint.idle
+
+
+def test_station_keeping_does_not_chatter_at_the_edge() -> None:
+    """Position noise across the radius: one return, then rest, not a return every tick."""
+    navigator = Navigator(Params(), FRAME)
+    navigator.loiter_at(0.0, 0.0)
+    station_states = []
+    for k in range(200):
+        n = 2.05 if k % 2 else 1.95  # the estimate flickers across LOIT_RADIUS
+        nav = KinematicBoat(n=n, e=0.0, yaw=0.0).nav()
+        navigator.update(nav, k * 100_000)
+        assert navigator._station is not None
+        station_states.append(navigator._station.state)
+    changes = sum(a is not b for a, b in itertools.pairwise(station_states))
+    assert changes <= 2
 
 
 def test_crab_compensation_removes_the_cross_current_offset() -> None:

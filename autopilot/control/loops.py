@@ -233,6 +233,7 @@ class Controllers:
         self._last_time_usec = time_usec
         self._nozzle = 0.0
         self._astern = False
+        self._steer_boost = 0.0
         self.reset(None)
         self.speed_terms = self.heading_terms = self.rpm_terms = _IDLE_TERMS
         return ActuatorCommand(time_usec, 0.0, 0.0, 0.0)
@@ -293,7 +294,8 @@ class Controllers:
                 # A jet's turning moment is its thrust: no thrust, no turn.
                 turning = math.copysign(nav.yaw_rate_radps, heading_error) > STEER_TURNING_RADPS
                 step = dt * (STEER_BOOST_MAX - 1.0) / STEER_BOOST_RAMP_S
-                self._steer_boost += -step if turning else step
+                if self._heading_active:  # from the second tick of a turn on
+                    self._steer_boost += -step if turning else step
                 self._steer_boost = min(STEER_BOOST_MAX - 1.0, max(0.0, self._steer_boost))
                 throttle = max(throttle, p["STEER_MIN_THR"] * (1.0 + self._steer_boost))
             else:

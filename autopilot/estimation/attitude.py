@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 GRAVITY_MPS2 = 9.80665
+INIT_GRAVITY_TOLERANCE = 0.005  # of g: a first sample this close to g is read as tilt
 _TWO_PI = 2.0 * math.pi
 _PITCH_LIMIT = 1.5
 
@@ -85,7 +86,14 @@ class TiltEstimator:
         acc_pitch = math.atan2(fx, math.hypot(fy, fz))
         if not self.initialised or dt_s <= 0.0:
             if not self.initialised:
-                self._set(acc_roll, acc_pitch)
+                # A boat floats level. Its first sample is read as tilt only if it feels
+                # gravity alone: one pushed by a wave or a current at power-up (the
+                # specific force off g) would start tilted by the push, and a heading
+                # from a magnetometer levelled with that tilt would be off by tens of
+                # degrees. Level, the filter then converges on the true tilt.
+                magnitude = math.sqrt(fx * fx + fy * fy + fz * fz)
+                if abs(magnitude - GRAVITY_MPS2) <= INIT_GRAVITY_TOLERANCE * GRAVITY_MPS2:
+                    self._set(acc_roll, acc_pitch)
                 self.initialised = True
             return
         _, q, r = gyro

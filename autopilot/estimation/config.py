@@ -70,6 +70,18 @@ class EstimatorConfig:
     mag_gate_chi2: float = bounded(9.0, lo=0.0, lo_open=True, doc="heading NIS gate, 1 dof")
     mag_reset_after: int = bounded(50, lo=1, hi=10000)
     mag_reset_yaw_std_deg: float = bounded(30.0, lo=0.0, lo_open=True, unit="deg")
+    # A heading measured directly (GPS compass, dual-antenna GPS: HeadingSample).
+    heading_std_default_deg: float = bounded(
+        2.0, lo=0.0, lo_open=True, unit="deg", doc="used when a sample gives no accuracy"
+    )
+    heading_std_min_deg: float = bounded(
+        0.3, lo=0.0, lo_open=True, unit="deg", doc="floor under a sample's own accuracy"
+    )
+    heading_max_std_deg: float = bounded(
+        20.0, lo=0.0, lo_open=True, unit="deg", doc="samples less accurate are refused"
+    )
+    heading_gate_chi2: float = bounded(9.0, lo=0.0, lo_open=True, doc="heading NIS gate, 1 dof")
+    heading_reset_after: int = bounded(25, lo=1, hi=10000)
     # Tilt (roll/pitch) from the accelerometer: a complementary filter on the gyro.
     tilt_time_constant_s: float = bounded(2.0, lo=0.0, lo_open=True, unit="s")
     gps_accel_time_constant_s: float = bounded(

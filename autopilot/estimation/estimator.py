@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 
-from autopilot.estimation.attitude import TiltEstimator
+from autopilot.estimation.attitude import TiltEstimator, wrap_angle
 from autopilot.estimation.config import EstimatorConfig
 from autopilot.estimation.ekf import BG, VE, VN, YAW, E, N, NavFilter
 from autopilot.estimation.gating import Gate, nis_1d, nis_2d
@@ -36,10 +36,10 @@ from autopilot.estimation.health import (
     EKF_VELOCITY_VERT,
     EstimatorHealth,
 )
-from autopilot.estimation.inputs import check_gps, check_imu, check_mag
+from autopilot.estimation.inputs import check_gps, check_heading, check_imu, check_mag
 from autopilot.types import NavState
 from drivers.geo import LocalFrame
-from drivers.samples import GpsFix, ImuSample, MagSample
+from drivers.samples import GpsFix, HeadingSample, ImuSample, MagSample
 
 COUNTER_NAMES = (
     "imu_ok",  # used for prediction (including the first and those after a gap)
@@ -55,6 +55,10 @@ COUNTER_NAMES = (
     "mag_bad",
     "mag_gated",
     "mag_resets",
+    "heading_ok",  # HeadingSample (GPS compass): passed the input checks (then gated)
+    "heading_bad",
+    "heading_gated",
+    "heading_resets",
 )
 
 _GPS_ACCEL_HOLD_USEC = 500_000  # more than two missed 5 Hz fixes
@@ -84,6 +88,9 @@ class Estimator:
         self._gps_pos_gate = Gate("GPS", config.gps_gate_chi2, config.gps_reset_after)
         self._gps_vel_gate = Gate("GPS velocity", config.gps_vel_gate_chi2, config.gps_reset_after)
         self._mag_gate = Gate("MAG", config.mag_gate_chi2, config.mag_reset_after)
+        self._heading_gate = Gate(
+            "HEADING", config.heading_gate_chi2, config.heading_reset_after
+        )
         self._declination_rad = math.radians(config.mag_declination_deg)
         self._mag_var = math.radians(config.mag_heading_std_deg) ** 2
         self._gps_vel_var = config.gps_vel_std_mps**2
@@ -91,9 +98,14 @@ class Estimator:
         self._gps_usec: int | None = None  # last fix that passed the input checks
         self._gps_fused_usec: int | None = None  # last fix whose position went into the filter
         self._mag_usec: int | None = None
+        self._heading_usec: int | None = None
+        # Since when every innovation has passed its gate (None: a measurement has not
+        # been fused yet since the start or the last rejection); arming waits on it.
+        self._innovations_ok_usec: int | None = None
         self._yaw_rate = 0.0
         self._gps_vel: tuple[float, float] | None = None
         self._gps_fwd_accel = 0.0  # along the bow, from GPS velocity changes, low-passed
+        self._gps_sway_accel = 0.0  # across the bow, less the turn's, likewise
         self.position_initialised = False
         self.heading_initialised = False
         self._yaw_std_max_rad = math.radians(config.yaw_std_max_deg)
@@ -131,12 +143,18 @@ class Estimator:
             )
         if self._gps_usec is None or s.time_usec - self._gps_usec > _GPS_ACCEL_HOLD_USEC:
             # No fresh GPS: fade the boat's last known acceleration rather than hold it.
-            self._gps_fwd_accel *= 1.0 - dt / (cfg.gps_accel_time_constant_s + dt)
+            fade = 1.0 - dt / (cfg.gps_accel_time_constant_s + dt)
+            self._gps_fwd_accel *= fade
+            self._gps_sway_accel *= fade
         yaw = x[YAW]
         forward_speed = x[VN] * math.cos(yaw) + x[VE] * math.sin(yaw)
         tilt = self._tilt
         tilt.update(
-            s.accel_mps2, s.gyro_radps, dt, self._gps_fwd_accel, forward_speed * self._yaw_rate
+            s.accel_mps2,
+            s.gyro_radps,
+            dt,
+            self._gps_fwd_accel,
+            forward_speed * self._yaw_rate + self._gps_sway_accel,
         )
         yaw_rate = tilt.yaw_rate(s.gyro_radps)
         if dt > 0.0:
@@ -178,6 +196,10 @@ class Estimator:
         velocity = (s.vel_north_mps, s.vel_east_mps)
         velocity_ok, velocity_note = self._gate_gps_velocity(*velocity)
         if position_ok and velocity_ok:
+            self._innovation_passed(s.time_usec)
+        else:
+            self._innovations_ok_usec = None
+        if position_ok and velocity_ok:
             flt.fuse_position_velocity((north, east), pos_var, velocity, self._gps_vel_var)
         elif position_ok:
             flt.fuse_position(north, east, pos_var)
@@ -205,26 +227,86 @@ class Estimator:
             return self._refuse("mag_bad", reason)
         self.counters["mag_ok"] += 1
         self._mag_usec = s.time_usec
+        return self._fuse_heading(
+            "mag",
+            self._mag_gate,
+            heading,
+            self._mag_var,
+            s.time_usec,
+            self.config.mag_reset_yaw_std_deg,
+            "the magnetometer",
+        )
+
+    def on_heading(self, s: HeadingSample) -> str | None:
+        """A true heading measured directly (a GPS compass): fused as the magnetometer's
+        is, through its own innovation gate, with the sample's accuracy (floored)."""
+        self._samples += 1
+        cfg = self.config
+        reason = check_heading(s, cfg) or self._timing("HEADING", s.time_usec, self._heading_usec)
+        if reason is not None:
+            return self._refuse("heading_bad", reason)
+        self.counters["heading_ok"] += 1
+        self._heading_usec = s.time_usec
+        std = math.radians(cfg.heading_std_default_deg)
+        if math.isfinite(s.accuracy_rad) and s.accuracy_rad > 0.0:
+            std = s.accuracy_rad
+        std = max(std, math.radians(cfg.heading_std_min_deg))
+        return self._fuse_heading(
+            "heading",
+            self._heading_gate,
+            wrap_angle(s.heading_rad),
+            std * std,
+            s.time_usec,
+            math.degrees(std),
+            "the GPS heading",
+        )
+
+    def _fuse_heading(
+        self,
+        sensor: str,
+        gate: Gate,
+        heading: float,
+        var: float,
+        time_usec: int,
+        reset_std_deg: float,
+        source: str,
+    ) -> str | None:
+        """Fuse a heading measurement through `gate`; the first one sets the heading, and
+        `gate`'s lock-out resets it to the measurement (std `reset_std_deg`)."""
         flt = self._filter
         if not self.heading_initialised:
-            flt.reset({YAW: heading}, self._mag_var)
+            flt.reset({YAW: heading}, var)
             self.heading_initialised = True
             return None
-        y, var = flt.yaw_innovation(heading, self._mag_var)
-        rejected = self._mag_gate.test(nis_1d(y, var))
+        y, s = flt.yaw_innovation(heading, var)
+        rejected = gate.test(nis_1d(y, s))
         if rejected is None:
-            flt.fuse_yaw(y, self._mag_var)
+            flt.fuse_yaw(y, var)
+            self._innovation_passed(time_usec)
             return None
-        self.counters["mag_gated"] += 1
-        if not self._mag_gate.locked_out:
+        self.counters[f"{sensor}_gated"] += 1
+        self._innovations_ok_usec = None
+        if not gate.locked_out:
             return self._note(rejected)
-        self._mag_gate.clear()
-        flt.reset({YAW: heading}, math.radians(self.config.mag_reset_yaw_std_deg) ** 2)
-        self.counters["mag_resets"] += 1
+        gate.clear()
+        flt.reset({YAW: heading}, math.radians(reset_std_deg) ** 2)
+        self.counters[f"{sensor}_resets"] += 1
         return self._note(
-            f"MAG heading reset to the magnetometer after {self.config.mag_reset_after}"
+            f"{gate.name} heading reset to {source} after {gate.reset_after}"
             f" rejections (jump {math.degrees(y):.1f} deg)"
         )
+
+    def _innovation_passed(self, time_usec: int) -> None:
+        if self._innovations_ok_usec is None:
+            self._innovations_ok_usec = time_usec
+
+    def innovations_ok_s(self, now_usec: int) -> float:
+        """How long every measurement fused has passed its innovation gate (0 before any,
+        or since the last one rejected): arming waits for ARMING_INNOV_S of it."""
+        since = self._innovations_ok_usec
+        if since is None or not (self.position_initialised and self.heading_initialised):
+            return 0.0
+        return max(0.0, (now_usec - since) * 1e-6)
 
     # --- outputs -----------------------------------------------------------------------------
 
@@ -379,14 +461,21 @@ class Estimator:
             return
         dt = (s.time_usec - previous_usec) * 1e-6
         if dt > self.config.gps_timeout_s:
-            self._gps_fwd_accel = 0.0
+            self._gps_fwd_accel = self._gps_sway_accel = 0.0
             return
-        yaw = self._filter.x[YAW]
+        x = self._filter.x
+        yaw = x[YAW]
+        c, sn = math.cos(yaw), math.sin(yaw)
         an = (s.vel_north_mps - previous[0]) / dt
         ae = (s.vel_east_mps - previous[1]) / dt
-        forward = an * math.cos(yaw) + ae * math.sin(yaw)
+        forward = an * c + ae * sn
+        # Across the bow the turn's pull (speed times yaw rate) is taken at the IMU rate;
+        # what the GPS adds is the rest, the hull pushed sideways (a current taking hold).
+        turning = (x[VN] * c + x[VE] * sn) * self._yaw_rate
+        sway = -an * sn + ae * c - turning
         alpha = dt / (self.config.gps_accel_time_constant_s + dt)
         self._gps_fwd_accel += alpha * (forward - self._gps_fwd_accel)
+        self._gps_sway_accel += alpha * (sway - self._gps_sway_accel)
 
     def _timing(self, sensor: str, time_usec: int, last_usec: int | None) -> str | None:
         if last_usec is not None and time_usec <= last_usec:
@@ -411,10 +500,13 @@ class Estimator:
         Position: initialised, position_std small enough, GPS fused within
         dead_reckoning_max_s (dead reckoning carries it through an outage) and the
         IMU fresh (without it nothing propagates, so the std would not grow);
-        heading: initialised, yaw_std small enough, and the magnetometer fresh.
+        heading: initialised, yaw_std small enough, and the magnetometer (or a GPS
+        compass) fresh.
         """
         cfg = self.config
         fused, mag = self._gps_fused_usec, self._mag_usec
+        if self._heading_usec is not None and (mag is None or self._heading_usec > mag):
+            mag = self._heading_usec  # a GPS compass keeps the heading fresh as well
         position = (
             self.position_initialised
             and pos_std <= cfg.position_std_max_m

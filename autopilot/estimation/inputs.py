@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 from autopilot.estimation.config import EstimatorConfig
-from drivers.samples import GpsFix, ImuSample, MagSample
+from drivers.samples import GpsFix, HeadingSample, ImuSample, MagSample
 
 _GPS_FLOATS = (
     "lat_deg",
@@ -87,4 +87,20 @@ def check_mag(s: MagSample, cfg: EstimatorConfig) -> str | None:
     strength = math.sqrt(sum(v * v for v in s.field_gauss))
     if strength > cfg.mag_max_field_gauss:
         return f"MAG rejected: field {strength:.2f} gauss > {cfg.mag_max_field_gauss:g}"
+    return None
+
+
+def check_heading(s: HeadingSample, cfg: EstimatorConfig) -> str | None:
+    """A GPS compass's heading: finite, within a turn either way, accuracy >= 0 (inf: unknown)."""
+    if s.time_usec < 0:
+        return f"HEADING rejected: negative time {s.time_usec}"
+    if not math.isfinite(s.heading_rad) or abs(s.heading_rad) > 2.0 * math.pi:
+        return f"HEADING rejected: heading {s.heading_rad} rad is not an angle"
+    if math.isnan(s.accuracy_rad) or s.accuracy_rad < 0.0:
+        return f"HEADING rejected: accuracy {s.accuracy_rad} rad"
+    if math.isfinite(s.accuracy_rad) and s.accuracy_rad > math.radians(cfg.heading_max_std_deg):
+        return (
+            f"HEADING rejected: accuracy {math.degrees(s.accuracy_rad):.1f} deg"
+            f" > {cfg.heading_max_std_deg:g} deg"
+        )
     return None

@@ -9,7 +9,7 @@ from autopilot.guidance.events import (
 from autopilot.guidance.los import CrabEstimator, Leg, los_course
 from autopilot.guidance.mission import MissionRunner, MissionTarget
 from autopilot.guidance.navigator import IDLE, GuidanceOutput, Navigator, Task
-from autopilot.guidance.station import StationKeeper
+from autopilot.guidance.station import StationKeeper, StationState
 
 __all__ = [
     "IDLE",
@@ -23,6 +23,7 @@ __all__ = [
     "MissionTarget",
     "Navigator",
     "StationKeeper",
+    "StationState",
     "Task",
     "WaypointReached",
     "los_course",

@@ -70,10 +70,17 @@ class CrabEstimator:
     so the boat tracks the line without a standing cross-track offset.
     """
 
-    def __init__(self, time_constant_s: float, min_speed_mps: float = 0.3, limit_rad: float = 0.7):
+    def __init__(
+        self,
+        time_constant_s: float,
+        min_speed_mps: float = 0.3,
+        limit_rad: float = 0.7,
+        max_turn_rate_radps: float = 0.15,
+    ):
         self.time_constant_s = time_constant_s
         self.min_speed_mps = min_speed_mps
         self.limit_rad = limit_rad
+        self.max_turn_rate_radps = max_turn_rate_radps
         self.crab_rad = 0.0
         self._last_usec: int | None = None
 
@@ -82,7 +89,12 @@ class CrabEstimator:
         self._last_usec = None
 
     def update(
-        self, vel_north_mps: float, vel_east_mps: float, yaw_rad: float, time_usec: int
+        self,
+        vel_north_mps: float,
+        vel_east_mps: float,
+        yaw_rad: float,
+        time_usec: int,
+        yaw_rate_radps: float = 0.0,
     ) -> float:
         dt = 0.0 if self._last_usec is None else max(0.0, (time_usec - self._last_usec) * 1e-6)
         self._last_usec = time_usec
@@ -91,6 +103,8 @@ class CrabEstimator:
             return 0.0
         if math.hypot(vel_north_mps, vel_east_mps) < self.min_speed_mps:
             return self.crab_rad  # course is meaningless at a standstill: keep the last estimate
+        if abs(yaw_rate_radps) > self.max_turn_rate_radps:
+            return self.crab_rad  # turning, the hull slides outwards: that is not the current
         measured = wrap_pi(math.atan2(vel_east_mps, vel_north_mps) - yaw_rad)
         measured = max(-self.limit_rad, min(self.limit_rad, measured))
         a = dt / (self.time_constant_s + dt)

@@ -55,6 +55,8 @@ class MissionTarget:
     speed_mps: float | None  # from DO_CHANGE_SPEED; None: the default (WP_SPEED)
     final: bool  # the boat stops here (last NAV item or a loiter): slow down on approach
     arrived: bool  # reached, now loitering (NAV_LOITER_*, or a waypoint's hold time)
+    next_leg: Leg | None = None  # the leg after this one when the boat goes straight on
+    next_speed_mps: float | None = None  # that leg's speed (None: the default)
 
 
 class MissionRunner:
@@ -134,29 +136,44 @@ class MissionRunner:
         if self.done or self._leg is None:
             return None
         item = self.items[self.current_seq]
-        following, _ = self._walk(self.current_seq + 1, dict(self._jumps), self._speed)
+        following, next_speed = self._walk(self.current_seq + 1, dict(self._jumps), self._speed)
         stops = item.command in (NAV_LOITER_TIME, NAV_LOITER_UNLIM) or (
             item.command == NAV_WAYPOINT and item.param1 > 0
         )
+        final = following is None or stops
+        next_leg = None
+        if not final and following is not None:
+            end = self.position_of(following)
+            next_leg = Leg(self._leg.end_n, self._leg.end_e, end[0], end[1])
         return MissionTarget(
             seq=self.current_seq,
             command=item.command,
             leg=self._leg,
             speed_mps=self._speed,
-            final=following is None or stops,
+            final=final,
             arrived=self._arrived_usec is not None,
+            next_leg=next_leg,
+            next_speed_mps=next_speed,
         )
 
     def update(
-        self, north_m: float, east_m: float, radius_m: float, time_usec: int
+        self, north_m: float, east_m: float, radius_m: float, time_usec: int, lead_m: float = 0.0
     ) -> list[GuidanceEvent]:
-        """Check arrival at the current item and move on when it is done."""
+        """Check arrival at the current item and move on when it is done.
+
+        `lead_m` > 0 (a corner ahead, `autopilot.guidance.turns`) also counts the
+        item reached once the boat is within that distance of its end along the leg
+        and no further than that beside it: the turn onto the next leg begins there.
+        """
         if self.done or self._leg is None:
             return []
         events: list[GuidanceEvent] = []
         item = self.items[self.current_seq]
         if self._arrived_usec is None:
             close = self._leg.distance_to_end(north_m, east_m) <= radius_m
+            if lead_m > 0.0 and not close:
+                along, cross = self._leg.along_cross(north_m, east_m)
+                close = along >= self._leg.length_m - lead_m and abs(cross) <= lead_m + radius_m
             if not (close or self._leg.passed_end(north_m, east_m)):
                 return []
             self._arrived_usec = time_usec

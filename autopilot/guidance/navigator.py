@@ -13,16 +13,26 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 
-from autopilot.guidance.events import GuidanceEvent, MissionComplete
+from autopilot.control.pid import wrap_pi
+from autopilot.guidance.events import CurrentItemChanged, GuidanceEvent, MissionComplete
 from autopilot.guidance.los import CrabEstimator, Leg, los_course
-from autopilot.guidance.mission import MissionRunner
+from autopilot.guidance.mission import MissionRunner, MissionTarget
 from autopilot.guidance.station import StationKeeper
+from autopilot.guidance.turns import (
+    approach_speed_mps,
+    corner_speed_mps,
+    turn_angle_rad,
+    turn_lead_m,
+)
 from autopilot.mission_items import MissionItem
 from autopilot.params import Params
 from autopilot.types import NavState, Setpoint
 from drivers.geo import LocalFrame
 
 IDLE = Setpoint(speed_mps=0.0, yaw_rad=None, idle=True)
+# Out of a corner, the heading wanted is the new leg's itself until the boat is this close
+# to it; the line-of-sight law takes over from there (it would ease into the turn).
+TURN_DONE_RAD = math.radians(25.0)
 
 
 class Task(Enum):
@@ -56,6 +66,7 @@ class Navigator:
         self._heading_sp: Setpoint | None = None
         self._crab = CrabEstimator(params["WP_CRAB_TC"])
         self._pending: list[GuidanceEvent] = []
+        self._turn_speed: float | None = None  # set while turning onto a new leg (its corner speed)
 
     # --- what to do ------------------------------------------------------------------------
 
@@ -136,7 +147,10 @@ class Navigator:
         self._pending = []
         p = self._params
         self._crab.time_constant_s = p["WP_CRAB_TC"]
-        self._crab.update(nav.vel_north_mps, nav.vel_east_mps, nav.yaw_rad, time_usec)
+        if self._turn_speed is None:  # in a corner the hull slides out: that is not drift
+            self._crab.update(
+                nav.vel_north_mps, nav.vel_east_mps, nav.yaw_rad, time_usec, nav.yaw_rate_radps
+            )
         if self.task is Task.MISSION and self.mission is not None:
             return self._mission_tick(nav, time_usec, events)
         if self.task in (Task.RTL, Task.GOTO) and self._leg is not None:
@@ -160,14 +174,35 @@ class Navigator:
         else:
             self.hold()
 
+    def _corner(self, target: MissionTarget | None) -> tuple[float, float] | None:
+        """(corner speed, lead) of the turn at the end of the current leg, if one is ahead."""
+        if target is None or target.arrived or target.next_leg is None:
+            return None
+        p = self._params
+        turn = turn_angle_rad(target.leg, target.next_leg)
+        leg_speed = p["WP_SPEED"] if target.speed_mps is None else target.speed_mps
+        corner = corner_speed_mps(
+            turn, leg_speed, p["WP_TURN_SPEED"], math.radians(p["WP_TURN_ANGLE"])
+        )
+        lead = turn_lead_m(
+            turn, corner, p["WP_TURN_RADIUS"], p["WP_TURN_LAG"], target.leg, target.next_leg
+        )
+        return corner, lead
+
     def _mission_tick(
         self, nav: NavState, time_usec: int, events: list[GuidanceEvent]
     ) -> GuidanceOutput:
         assert self.mission is not None
         p = self._params
-        events.extend(self.mission.update(nav.north_m, nav.east_m, p["WP_RADIUS"], time_usec))
+        corner = self._corner(self.mission.target())
+        lead = corner[1] if corner is not None else 0.0
+        new = self.mission.update(nav.north_m, nav.east_m, p["WP_RADIUS"], time_usec, lead)
+        if corner is not None and any(isinstance(e, CurrentItemChanged) for e in new):
+            self._turn_speed = corner[0]  # onto the next leg: turn at the corner's speed
+        events.extend(new)
         target = self.mission.target()
         if target is None:
+            self._turn_speed = None
             if any(isinstance(e, MissionComplete) for e in events):
                 last = self.mission.position_of(self.mission.current_seq)
                 if p["MIS_DONE_BEHAVE"]:
@@ -180,6 +215,7 @@ class Navigator:
                 return self._loiter(nav, time_usec, tuple(events))
             return GuidanceOutput(IDLE, tuple(events))
         if target.arrived:
+            self._turn_speed = None
             if self._station is None or (self._station.north_m, self._station.east_m) != (
                 target.leg.end_n,
                 target.leg.end_e,
@@ -188,7 +224,9 @@ class Navigator:
             out = self._loiter(nav, time_usec, tuple(events))
             return GuidanceOutput(out.setpoint, out.events, None, out.distance_m, out.target_ne)
         self._station = None
-        return self._follow(nav, target.leg, target.speed_mps, target.final, tuple(events))
+        return self._follow(
+            nav, target.leg, target.speed_mps, target.final, tuple(events), self._corner(target)
+        )
 
     def _follow(
         self,
@@ -197,18 +235,34 @@ class Navigator:
         speed: float | None,
         final: bool,
         events: tuple[GuidanceEvent, ...],
+        corner: tuple[float, float] | None = None,
     ) -> GuidanceOutput:
         p = self._params
         speed_mps = p["WP_SPEED"] if speed is None else speed
         distance = leg.distance_to_end(nav.north_m, nav.east_m)
+        along, cross = leg.along_cross(nav.north_m, nav.east_m)
         if final:
             # Plan to stop at the end: v = sqrt(2 a d), never slower than WP_SPEED_MIN.
             braking = math.sqrt(2.0 * p["WP_ACCEL"] * distance)
             speed_mps = min(speed_mps, max(p["WP_SPEED_MIN"], braking))
+        elif corner is not None:
+            corner_mps, lead = corner
+            to_turn = leg.length_m - along - lead
+            speed_mps = approach_speed_mps(speed_mps, corner_mps, to_turn, p["WP_ACCEL"])
         course = los_course(leg, nav.north_m, nav.east_m, p["WP_LOOKAHEAD"])
+        if self._turn_speed is not None:
+            # Out of a corner: steer the new leg's heading until nearly on it, then the
+            # line-of-sight law.
+            turned = wrap_pi(leg.angle_rad - self._crab.crab_rad - nav.yaw_rad)
+            if abs(turned) < TURN_DONE_RAD:
+                self._turn_speed = None
+            else:
+                course = leg.angle_rad
+                # A jet's turning moment is its thrust: ask for more speed while it turns,
+                # so the speed loop's feed-forward opens the throttle at once.
+                speed_mps += p["WP_TURN_BOOST"]
         yaw_sp = course - self._crab.crab_rad
         yaw_sp = math.remainder(yaw_sp, math.tau)
-        _, cross = leg.along_cross(nav.north_m, nav.east_m)
         return GuidanceOutput(
             Setpoint(speed_mps=speed_mps, yaw_rad=yaw_sp),
             events,

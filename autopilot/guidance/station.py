@@ -92,7 +92,7 @@ class StationKeeper:
         self._yaw_sp: float | None = None  # the heading a return steers, or a hold holds
         self._turning_since: int | None = None  # when the return began turning to its way
         self._turn_from = 0.0  # the heading error that turn began with
-        self._here: tuple[float, float] | None = None  # where the boat is, as station keeping sees it
+        self._here: tuple[float, float] | None = None  # where the boat is, to station keeping
         self._rest_entry_speed = 0.0
         self._pushed = False  # the last rest was cut short by the push
         self._hold_failed = False  # the last hold did not keep the boat in either
