@@ -189,7 +189,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     _p("WP_CRAB_TC", 3.0, 0.0, 60.0, "s", "Crab (drift) estimate time constant; 0 disables"),
     _p("LOIT_RADIUS", 2.0, 0.3, 20.0, "m", "Station-keeping radius in LOITER"),
     _p("LOIT_SPEED_MAX", 1.0, 0.1, 5.0, "m/s", "Fastest speed used to regain the loiter point"),
-    _p("LOIT_KP", 0.5, 0.01, 5.0, "1/s", "Loiter speed per metre of position error"),
+    _p("LOIT_KP", 0.1, 0.01, 5.0, "1/s", "Loiter speed per metre of position error"),
     _enum(
         "MIS_DONE_BEHAVE",
         1,

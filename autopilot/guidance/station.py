@@ -59,14 +59,15 @@ FACING_RAD = math.radians(30.0)  # a return goes once it faces its way this clos
 # push holds its bow) tries the other end.
 TURN_GIVE_UP_S = 6.0
 TURN_RETARGET_RAD = math.radians(45.0)  # the way moved this far while turning: turn for it
-ARRIVE_FRACTION = 0.5  # of LOIT_RADIUS: a return ends this close to its aim
+ARRIVE_FRACTION = 0.5
+ARRIVE_ASTERN_FRACTION = 0.2  # of LOIT_RADIUS: a return ends this close to its aim
 FAR_SIDE_FRACTION = 0.5  # of LOIT_RADIUS: pushed out, the return aims this far beyond the point
 # A rest that the boat left slower than this, or slower than SUSTAINED times the speed it
 # began at, ended by the GPS's wander or the boat's own way (the arrival from a mission, a
 # coasting return), not by a push.
 PUSHED_EXIT_SPEED_MPS = 0.12
 SUSTAINED = 0.7
-STILL_MPS = 0.03  # resting, a velocity estimate below this is its noise, not a drift
+STILL_MPS = 0.05  # resting, a velocity estimate below this is its noise, not a drift
 REST_TRUST_M = 1.5  # resting, the position estimated this far beyond the radius wins
 HOLD_LOOK_M = 5.0  # in HOLD, an error across the bow is steered out over this distance
 AXIS_OFFSET_MAX_RAD = math.radians(35.0)
@@ -118,7 +119,9 @@ class StationKeeper:
         elapsed_s = (time_usec - self._since_usec) * 1e-6
         state = self.state
         if state is StationState.REST:
-            if distance > radius:
+            # Out when both say so: the dead-reckoned position (the velocity estimate's small
+            # bias adds up) and the estimated one (the GPS's bias wanders) each alone err.
+            if distance > radius and self.distance_m(nav) > radius:
                 self._left_rest(nav, here, elapsed_s, rest_min_s)
                 self._begin_return(nav, params, time_usec)
         elif state is StationState.HOLD:
@@ -155,7 +158,7 @@ class StationKeeper:
         """Where the boat is: resting, as its velocity says; else as its position says.
 
         The GPS's bias wanders by a metre in a minute: a boat lying still would
-        chase it round the circle. Its velocity has no such bias (and one below
+        chase it round the circle. Its velocity has no such wander (and one below
         `STILL_MPS` is the estimate's noise), so a resting boat is where it began
         to rest plus what its velocity carried it; the position wins again when it
         says the boat is `REST_TRUST_M` beyond the radius, more than the bias explains.
@@ -190,6 +193,7 @@ class StationKeeper:
 
     def _begin_return(self, nav: NavState, params: Params, time_usec: int) -> None:
         radius = params["LOIT_RADIUS"]
+        self._here = (nav.north_m, nav.east_m)  # under way, the estimated position steers
         en, ee = self._exit_ne
         out = math.hypot(en, ee)
         if self._pushed and out > 0.0:
@@ -213,7 +217,10 @@ class StationKeeper:
     def _arrived(self, nav: NavState, distance: float, radius: float) -> bool:
         assert self._here is not None
         dn, de = self.aim_ne[0] - self._here[0], self.aim_ne[1] - self._here[1]
-        if math.hypot(dn, de) <= ARRIVE_FRACTION * radius:
+        # Backing up, the boat goes on to the aim itself: stopped short, it would have the
+        # point astern again when it next drifts out, and back up again (two reversals).
+        arrive = ARRIVE_ASTERN_FRACTION if self.astern else ARRIVE_FRACTION
+        if math.hypot(dn, de) <= arrive * radius:
             return True
         ahead = dn * math.cos(nav.yaw_rad) + de * math.sin(nav.yaw_rad)
         if self.astern:
