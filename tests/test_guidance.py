@@ -196,19 +196,31 @@ def test_do_jump_repeats_then_continues() -> None:
 
 
 def test_slows_down_for_the_final_waypoint_only() -> None:
-    p = Params(overrides={"WP_SPEED": 2.0, "WP_ACCEL": 0.2, "WP_SPEED_MIN": 0.7, "WP_RADIUS": 0.5})
+    p = Params(
+        overrides={
+            "WP_SPEED": 3.0,
+            "WP_ACCEL": 0.2,
+            "LOIT_KP": 0.2,
+            "WP_SPEED_MIN": 0.3,
+            "WP_RADIUS": 0.5,
+        }
+    )
     navigator = Navigator(p, FRAME)
     navigator.set_mission([wp(0, 0, 0), wp(1, 30, 0), wp(2, 60, 0)])
     boat = KinematicBoat()
     navigator.start_mission(boat.nav())
     boat.n = 27.0
-    assert navigator.update(boat.nav(), 0).setpoint.speed_mps == pytest.approx(2.0)
+    assert navigator.update(boat.nav(), 0).setpoint.speed_mps == pytest.approx(3.0)
     navigator.set_mission([wp(0, 0, 0), wp(1, 30, 0)])
     navigator.start_mission(KinematicBoat().nav())
-    out = navigator.update(boat.nav(), 0)  # 3 m before the last waypoint
-    assert out.setpoint.speed_mps == pytest.approx(math.sqrt(2 * 0.2 * 3.0))
-    boat.n = 29.0
-    assert navigator.update(boat.nav(), 0).setpoint.speed_mps == pytest.approx(0.7)
+
+    def speed(before_m: float) -> float:
+        boat.n = 30.0 - before_m
+        return navigator.update(boat.nav(), 0).setpoint.speed_mps
+
+    assert speed(16.0) == pytest.approx(math.sqrt(2 * 0.2 * 16.0))  # braking at WP_ACCEL
+    assert speed(5.0) == pytest.approx(0.2 * 5.0)  # no faster than it coasts to a stop from
+    assert speed(1.0) == pytest.approx(0.3)  # never slower than WP_SPEED_MIN
 
 
 @pytest.mark.parametrize("behave", [0, 1])

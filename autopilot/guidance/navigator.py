@@ -242,9 +242,12 @@ class Navigator:
         distance = leg.distance_to_end(nav.north_m, nav.east_m)
         along, cross = leg.along_cross(nav.north_m, nav.east_m)
         if final:
-            # Plan to stop at the end: v = sqrt(2 a d), never slower than WP_SPEED_MIN.
+            # Plan to stop at the end: v = sqrt(2 a d), and near the end no faster than the
+            # boat coasts to a stop from (LOIT_KP d: a jet brakes only by its drag, which
+            # fades with the speed), never slower than WP_SPEED_MIN.
             braking = math.sqrt(2.0 * p["WP_ACCEL"] * distance)
-            speed_mps = min(speed_mps, max(p["WP_SPEED_MIN"], braking))
+            coasting = p["LOIT_KP"] * distance
+            speed_mps = min(speed_mps, max(p["WP_SPEED_MIN"], min(braking, coasting)))
         elif corner is not None:
             corner_mps, lead = corner
             to_turn = leg.length_m - along - lead
