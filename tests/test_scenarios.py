@@ -192,3 +192,102 @@ def test_bad_scenario_file_is_one_line_and_exit_2(
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], proc.stderr
+
+
+# --- Issue 13: station keeping, corners, start-up, and the metrics that separate them ---
+#
+# Each runs once (module fixtures): the four 600 s loiters are about 25 s of the suite at
+# 100x real time, the corners, the start-up and the RTK square about 8 s with start-up.
+
+
+@pytest.fixture(scope="module")
+def loiter_still(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return run_scenario("loiter_still", tmp_path_factory.mktemp("loiter_still"))
+
+
+@pytest.fixture(scope="module")
+def loiter_current(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return run_scenario("loiter_current", tmp_path_factory.mktemp("loiter_current"))
+
+
+@pytest.fixture(scope="module", params=["loiter_storm", "loiter_storm_cross"])
+def loiter_storm(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, Any]:
+    name = str(request.param)
+    return run_scenario(name, tmp_path_factory.mktemp(name))
+
+
+# The figures of today's station keeper in loiter_current.toml (the issue's "today's
+# charge"): 242.5 mAh in 600 s, measured on main before issue 13 (README, "Measured").
+CHARGE_BEFORE_IN_CURRENT_MAH = 242.5
+
+
+def test_the_json_has_the_metrics_that_separate_control_from_navigation(
+    square: dict[str, Any], loiter_still: dict[str, Any]
+) -> None:
+    for key in ("cross_track_est_rms_m", "cross_track_est_max_m", "corners", "armable_at_s",
+                "gps_rejections", "gps_resets", "heading_error_after_armable_max_deg"):  # fmt: skip
+        assert key in square, key
+    corner = square["corners"][0]
+    assert set(corner) >= {"seq", "turn_deg", "overshoot_m", "settle_s", "settled"}
+    for key in ("bucket_reversals_per_min", "motor_idle_share", "charge_mah",
+                "heading_turns", "nozzle_saturated_share"):  # fmt: skip
+        assert f"loiter_{key}" in loiter_still, key
+
+
+def test_loiter_in_still_water_rests_with_the_motor_idle(loiter_still: dict[str, Any]) -> None:
+    assert loiter_still["loiter_observed_s"] >= 599.9
+    assert loiter_still["loiter_motor_idle_share"] >= 0.80
+    assert loiter_still["loiter_bucket_reversals_per_min"] <= 0.5
+
+
+def test_loiter_in_a_current_reverses_rarely_and_uses_under_half_the_charge(
+    loiter_current: dict[str, Any],
+) -> None:
+    assert loiter_current["loiter_observed_s"] >= 599.9
+    assert loiter_current["loiter_bucket_reversals_per_min"] <= 1.0
+    assert loiter_current["loiter_charge_mah"] < 0.5 * CHARGE_BEFORE_IN_CURRENT_MAH
+
+
+def test_loiter_in_wind_current_and_waves_does_not_orbit(loiter_storm: dict[str, Any]) -> None:
+    assert loiter_storm["loiter_observed_s"] >= 599.9
+    assert loiter_storm["loiter_heading_turns"] <= 6
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 13's storm targets (<= 4 m, RMS < 2 m, <= 2 reversals/min) are not met yet",
+)
+def test_loiter_in_wind_current_and_waves_stays_close(loiter_storm: dict[str, Any]) -> None:
+    assert loiter_storm["loiter_max_distance_m"] <= 4.0
+    assert loiter_storm["loiter_rms_distance_m"] < 2.0
+    assert loiter_storm["loiter_bucket_reversals_per_min"] <= 2.0
+
+
+@pytest.mark.parametrize("name, past_m", [("corner_90", 1.0), ("corner_150", 2.0)])
+def test_corners_with_a_following_current_do_not_overshoot(
+    tmp_path: Path, name: str, past_m: float
+) -> None:
+    result = run_scenario(name, tmp_path)
+    assert result["mission_complete"] is True
+    (corner,) = result["corners"]
+    assert 1.5 <= corner["speed_in_mps"] <= 1.65  # taken at the leg's 1.6 m/s
+    assert corner["overshoot_m"] <= past_m
+    assert corner["settled"] and corner["settle_s"] < 5.0
+
+
+def test_power_up_in_a_beam_current_rejects_no_gps_and_arms_with_the_heading_right(
+    tmp_path: Path,
+) -> None:
+    result = run_scenario("startup_current", tmp_path)
+    assert result["gps_rejections"] == 0 and result["gps_resets"] == 0
+    assert result["armable_at_s"] >= 3.0  # ARMING_INNOV_S of innovations within their gates
+    assert result["heading_error_after_armable_max_deg"] < 2.0
+    assert result["mission_complete"] is True
+
+
+def test_square_with_an_rtk_gps_tracks_within_half_a_metre(tmp_path: Path) -> None:
+    result = run_scenario("square_rtk", tmp_path)
+    assert result["mission_complete"] is True
+    assert result["cross_track_rms_m"] < 0.5
