@@ -220,15 +220,15 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         integral=True,
     ),
     # Station keeping (issue 13): rest inside LOIT_RADIUS, return bow or stern first.
-    _p(
+    _enum(
         "LOIT_TYPE",
         0,
-        0,
-        2,
-        "",
-        "Loiter return: 0 bow or stern first, whichever faces the point; 1 always bow first;"
-        " 2 always stern first (ArduPilot's LOIT_TYPE)",
-        integral=True,
+        "Loiter behaviour when moving to the target point (ArduPilot's)",
+        {
+            0: "Forward or reverse to target point",
+            1: "Always face bow towards target point",
+            2: "Always face stern towards target point",
+        },
     ),
     _p(
         "LOIT_REST_MIN_S",

@@ -69,6 +69,7 @@ from sitl.scenario_metrics import (
 from sitl.scenario_plan import GuidedStep, Plan, Waypoint, load_plan, mission_items
 
 PROG = "python -m sitl.scenario"
+LOITER_RADIUS_M = 2.0  # LOIT_RADIUS's default, drawn in the station-keeping plot
 AUTO, GUIDED = 10, 15
 REQUEST_RETRY_S = 1.0  # wall time between repeats of an unanswered request
 STEP_TIMEOUT_S = 30.0  # wall time one ground-station step may take before the run fails
@@ -574,13 +575,61 @@ def _round(x: float) -> float | None:
     return None if not math.isfinite(x) else round(x, 3)
 
 
-def plot_run(result: dict[str, Any], waypoints: Sequence[Waypoint], path: Path) -> None:
-    """The true track against the mission's legs, north up."""
+def plot_loiter(
+    runs: Sequence[tuple[str, dict[str, Any]]],
+    goal: tuple[float, float],
+    radius_m: float,
+    path: Path,
+) -> None:
+    """Station keeping, one panel a run: the true track around the point over the watch
+    after the mission (`hold_after_s`), the loiter radius and 4 m, and the figures."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    fig, axes = plt.subplots(1, len(runs), figsize=(5.5 * len(runs), 5.5), squeeze=False)
+    for ax, (label, result) in zip(axes[0], runs, strict=True):
+        truth = read_truth(result["truth_csv"])
+        done = result["reached_at_s"][max(result["reached_at_s"], key=int)] * 1e6
+        watch = (truth.time_usec >= done) & (
+            truth.time_usec <= done + result["loiter_observed_s"] * 1e6
+        )
+        ax.plot(truth.east_m[watch] - goal[1], truth.north_m[watch] - goal[0], lw=0.6)
+        for r, style in ((radius_m, "k--"), (4.0, "r:")):
+            angle = np.linspace(0.0, 2.0 * math.pi, 200)
+            ax.plot(r * np.sin(angle), r * np.cos(angle), style, lw=1.0)
+        ax.plot([0.0], [0.0], "k+", ms=12)
+        ax.set_aspect("equal")
+        ax.set_xlim(-8, 8)
+        ax.set_ylim(-8, 8)
+        ax.grid(True)
+        ax.set_xlabel("east of the point [m]")
+        ax.set_ylabel("north of the point [m]")
+        ax.set_title(
+            f"{label}\nmax {result['loiter_max_distance_m']} m, RMS "
+            f"{result['loiter_rms_distance_m']} m, {result['loiter_bucket_reversals_per_min']}"
+            f" reversals/min,\n{result['loiter_heading_turns']} turns, idle "
+            f"{100 * result['loiter_motor_idle_share']:.0f} %, {result['loiter_charge_mah']} mAh",
+            fontsize=9,
+        )
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_run(result: dict[str, Any], waypoints: Sequence[Waypoint], path: Path) -> None:
+    """The true track against the mission's legs, north up; for station keeping, the
+    track around the point (`plot_loiter`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if "loiter_max_distance_m" in result and waypoints:
+        goal = (waypoints[-1].north_m, waypoints[-1].east_m)
+        plot_loiter([("station keeping", result)], goal, LOITER_RADIUS_M, path)
+        return
     truth = read_truth(result["truth_csv"])
     fig, ax = plt.subplots(figsize=(7, 7))
     ax.plot(truth.east_m, truth.north_m, "-", label="true track")
