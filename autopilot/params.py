@@ -293,7 +293,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     # Start-up (issue 13).
     _p(
         "ARMING_INNOV_S",
-        3.0,
+        2.0,
         0.0,
         60.0,
         "s",

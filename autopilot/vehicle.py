@@ -102,6 +102,10 @@ class Vehicle:
         if self._valid("gps", self.estimator.on_gps(fix)):
             self._gps = fix
             self.sensors.note_gps(fix)
+            if self.machine is not None:
+                self.machine.navigator.note_gps_velocity(
+                    fix.vel_north_mps, fix.vel_east_mps, fix.time_usec
+                )
         if self.machine is None and self.estimator.origin is not None:
             self._start(self.estimator.origin)
 

@@ -124,10 +124,11 @@ def test_innovations_settle_before_arming_and_the_refusal_says_how_long() -> Non
     nav = NavState(1_000_000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.01, True, True)
     reason = arming_refusal(p, nav, sensors, HOLD, 1_000_000, est.innovations_ok_s(1_000_000))
     assert reason == (
-        "PreArm: estimator settling, innovations within their gates for 1.0 of 3 s"
+        "PreArm: estimator settling, innovations within their gates for 1.0 of 2 s"
     )
     later = still(3.5)
     settled = later.innovations_ok_s(3_500_000)
+    assert settled > p["ARMING_INNOV_S"]
     assert arming_refusal(p, nav, sensors, HOLD, 1_000_000, settled) is None
     # A rejection starts the count again.
     later.on_heading(HeadingSample(3_505_000, math.radians(60.0), math.radians(1.0)))
@@ -167,5 +168,6 @@ def test_power_up_drifting_in_a_beam_current_keeps_the_heading_and_the_gps() -> 
     counters = vehicle.estimator.counters
     assert counters["gps_pos_gated"] + counters["gps_vel_gated"] == 0
     assert counters["gps_pos_resets"] + counters["gps_vel_resets"] == 0
-    assert armable_at is not None and armable_at >= 3_000_000  # ARMING_INNOV_S after the start
+    # ARMING_INNOV_S after the first fix (at 0.2 s)
+    assert armable_at is not None and armable_at >= 2_000_000
     assert worst < 2.0

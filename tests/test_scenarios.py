@@ -282,7 +282,7 @@ def test_power_up_in_a_beam_current_rejects_no_gps_and_arms_with_the_heading_rig
 ) -> None:
     result = run_scenario("startup_current", tmp_path)
     assert result["gps_rejections"] == 0 and result["gps_resets"] == 0
-    assert result["armable_at_s"] >= 3.0  # ARMING_INNOV_S of innovations within their gates
+    assert result["armable_at_s"] >= 2.0  # ARMING_INNOV_S of innovations within their gates
     assert result["heading_error_after_armable_max_deg"] < 2.0
     assert result["mission_complete"] is True
 

@@ -33,6 +33,7 @@ IDLE = Setpoint(speed_mps=0.0, yaw_rad=None, idle=True)
 # Out of a corner, the heading wanted is the new leg's itself until the boat is this close
 # to it; the line-of-sight law takes over from there (it would ease into the turn).
 TURN_DONE_RAD = math.radians(25.0)
+GPS_VELOCITY_FRESH_USEC = 1_000_000  # an older fix's velocity is not used by station keeping
 
 
 class Task(Enum):
@@ -67,6 +68,7 @@ class Navigator:
         self._crab = CrabEstimator(params["WP_CRAB_TC"])
         self._pending: list[GuidanceEvent] = []
         self._turn_speed: float | None = None  # set while turning onto a new leg (its corner speed)
+        self._gps_velocity: tuple[int, float, float] | None = None  # time, north, east
 
     # --- what to do ------------------------------------------------------------------------
 
@@ -77,6 +79,11 @@ class Navigator:
             self.home_ne = self.mission.home_ne
         if self.task is Task.MISSION:
             self.hold()
+
+    def note_gps_velocity(self, vel_north_mps: float, vel_east_mps: float, time_usec: int) -> None:
+        """A valid fix's velocity over ground, for station keeping at rest: unlike the
+        estimate's, it does not follow the GPS position's wandering bias."""
+        self._gps_velocity = (time_usec, vel_north_mps, vel_east_mps)
 
     def set_home(self, north_m: float, east_m: float) -> None:
         self.home_ne = (north_m, east_m)
@@ -278,7 +285,11 @@ class Navigator:
         self, nav: NavState, time_usec: int, events: tuple[GuidanceEvent, ...]
     ) -> GuidanceOutput:
         assert self._station is not None
-        sp = self._station.update(nav, self._params, time_usec)
+        gps = self._gps_velocity
+        fresh = gps is not None and time_usec - gps[0] <= GPS_VELOCITY_FRESH_USEC
+        sp = self._station.update(
+            nav, self._params, time_usec, (gps[1], gps[2]) if gps is not None and fresh else None
+        )
         return GuidanceOutput(
             sp,
             events,

@@ -67,7 +67,8 @@ FAR_SIDE_FRACTION = 0.5  # of LOIT_RADIUS: pushed out, the return aims this far 
 # coasting return), not by a push.
 PUSHED_EXIT_SPEED_MPS = 0.12
 SUSTAINED = 0.7
-STILL_MPS = 0.05  # resting, a velocity estimate below this is its noise, not a drift
+DRIFT_FILTER_S = 5.0
+STILL_MPS = 0.03  # resting, a (low-passed) velocity below this is noise, not a drift
 REST_TRUST_M = 1.5  # resting, the position estimated this far beyond the radius wins
 HOLD_LOOK_M = 5.0  # in HOLD, an error across the bow is steered out over this distance
 AXIS_OFFSET_MAX_RAD = math.radians(35.0)
@@ -95,6 +96,7 @@ class StationKeeper:
         self._turn_from = 0.0  # the heading error that turn began with
         self._here: tuple[float, float] | None = None  # where the boat is, to station keeping
         self._rest_entry_speed = 0.0
+        self._drift_v = (0.0, 0.0)  # resting, the velocity low-passed over DRIFT_FILTER_S
         self._pushed = False  # the last rest was cut short by the push
         self._hold_failed = False  # the last hold did not keep the boat in either
         self._exit_ne = (0.0, 0.0)  # where the last pushed rest left the circle, from the point
@@ -105,12 +107,20 @@ class StationKeeper:
     def distance_m(self, nav: NavState) -> float:
         return math.hypot(self.north_m - nav.north_m, self.east_m - nav.east_m)
 
-    def update(self, nav: NavState, params: Params, time_usec: int) -> Setpoint:
+    def update(
+        self,
+        nav: NavState,
+        params: Params,
+        time_usec: int,
+        gps_velocity: tuple[float, float] | None = None,
+    ) -> Setpoint:
+        """One tick; `gps_velocity` is the last fix's (north, east) if fresh: resting, it
+        says whether the boat drifts better than the estimate's velocity does."""
         radius = params["LOIT_RADIUS"]
         rest_min_s = params["LOIT_REST_MIN_S"]
         dt = 0.0 if self._last_usec is None else max(0.0, (time_usec - self._last_usec) * 1e-6)
         self._last_usec = time_usec
-        here = self._track(nav, radius, dt)
+        here = self._track(nav, radius, dt, gps_velocity)
         distance = math.hypot(self.north_m - here[0], self.east_m - here[1])
         if self._since_usec is None:
             self._since_usec = time_usec
@@ -119,9 +129,11 @@ class StationKeeper:
         elapsed_s = (time_usec - self._since_usec) * 1e-6
         state = self.state
         if state is StationState.REST:
-            # Out when both say so: the dead-reckoned position (the velocity estimate's small
-            # bias adds up) and the estimated one (the GPS's bias wanders) each alone err.
-            if distance > radius and self.distance_m(nav) > radius:
+            # Out when the dead-reckoned position says so and the boat is seen to drift, or
+            # the estimated position agrees: a still boat's dead reckoning gathers noise, a
+            # drifting one's runs ahead of the estimated position, which lags and wanders.
+            drifting = math.hypot(*self._drift_v) >= STILL_MPS
+            if distance > radius and (drifting or self.distance_m(nav) > radius):
                 self._left_rest(nav, here, elapsed_s, rest_min_s)
                 self._begin_return(nav, params, time_usec)
         elif state is StationState.HOLD:
@@ -151,24 +163,41 @@ class StationKeeper:
 
     def _rest(self, nav: NavState, time_usec: int) -> None:
         self._here = (nav.north_m, nav.east_m)
+        self._drift_v = (nav.vel_north_mps, nav.vel_east_mps)
         self._rest_entry_speed = math.hypot(nav.vel_north_mps, nav.vel_east_mps)
         self._enter(StationState.REST, time_usec)
 
-    def _track(self, nav: NavState, radius: float, dt: float) -> tuple[float, float]:
+    def _track(
+        self,
+        nav: NavState,
+        radius: float,
+        dt: float,
+        gps_velocity: tuple[float, float] | None,
+    ) -> tuple[float, float]:
         """Where the boat is: resting, as its velocity says; else as its position says.
 
         The GPS's bias wanders by a metre in a minute: a boat lying still would
         chase it round the circle. Its velocity has no such wander (and one below
         `STILL_MPS` is the estimate's noise), so a resting boat is where it began
-        to rest plus what its velocity carried it; the position wins again when it
+        to rest plus what its velocity carried it (the GPS's own velocity when fresh: the
+        estimate's follows the position's bias a little); the position wins again when it
         says the boat is `REST_TRUST_M` beyond the radius, more than the bias explains.
         """
         estimated = (nav.north_m, nav.east_m)
         if self._here is None or self.state is not StationState.REST:
             self._here = estimated
             return estimated
-        vn, ve = nav.vel_north_mps, nav.vel_east_mps
-        if math.hypot(vn, ve) >= STILL_MPS:
+        # The velocity estimate of a still boat wanders by some 5 cm/s, following the GPS
+        # position's bias; the GPS's own velocity does not, and low-passed its noise is left
+        # well under STILL_MPS while a drift's steady velocity passes. What is integrated is
+        # the velocity itself (its noise averages out), the low-passed one would lag.
+        vn, ve = gps_velocity if gps_velocity is not None else (nav.vel_north_mps, nav.vel_east_mps)
+        a = dt / (DRIFT_FILTER_S + dt)
+        self._drift_v = (
+            self._drift_v[0] + a * (vn - self._drift_v[0]),
+            self._drift_v[1] + a * (ve - self._drift_v[1]),
+        )
+        if math.hypot(*self._drift_v) >= STILL_MPS:  # drifting: where the velocity takes it
             self._here = (self._here[0] + vn * dt, self._here[1] + ve * dt)
         if self.distance_m(nav) > radius + REST_TRUST_M:
             self._here = estimated
