@@ -196,8 +196,11 @@ def test_bad_scenario_file_is_one_line_and_exit_2(
 
 # --- Issue 13: station keeping, corners, start-up, and the metrics that separate them ---
 #
-# Each runs once (module fixtures): the four 600 s loiters are about 25 s of the suite at
-# 100x real time, the corners, the start-up and the RTK square about 8 s with start-up.
+# Each runs once: the four 600 s loiters (module fixtures, each asserted by several tests)
+# are about 24 s of the suite at 100x real time, the corners, the start-up and the RTK
+# square about 4 s, and the eight process start-ups about 8 s: some 36 s in all. Ten
+# minutes of station keeping is what the issue's targets are stated over (reversals a
+# minute, whole turns in ten minutes), and the GPS's bias wanders on a minute's scale.
 
 
 @pytest.fixture(scope="module")
@@ -218,8 +221,8 @@ def loiter_storm(
     return run_scenario(name, tmp_path_factory.mktemp(name))
 
 
-# The figures of today's station keeper in loiter_current.toml (the issue's "today's
-# charge"): 242.5 mAh in 600 s, measured on main before issue 13 (README, "Measured").
+# The charge of the station keeper before issue 13 in loiter_current.toml (the issue's
+# "today's charge"): 242.5 mAh in 600 s, measured on main (README, "Measured").
 CHARGE_BEFORE_IN_CURRENT_MAH = 242.5
 
 

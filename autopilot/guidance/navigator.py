@@ -201,13 +201,16 @@ class Navigator:
     ) -> GuidanceOutput:
         assert self.mission is not None
         p = self._params
-        corner = self._corner(self.mission.target())
+        target = self.mission.target()
+        corner = self._corner(target)
         lead = corner[1] if corner is not None else 0.0
         new = self.mission.update(nav.north_m, nav.east_m, p["WP_RADIUS"], time_usec, lead)
-        if corner is not None and any(isinstance(e, CurrentItemChanged) for e in new):
-            self._turn_speed = corner[0]  # onto the next leg: turn at the corner's speed
-        events.extend(new)
-        target = self.mission.target()
+        if new:  # the item moved on (or was reached): its target and corner are new
+            if corner is not None and any(isinstance(e, CurrentItemChanged) for e in new):
+                self._turn_speed = corner[0]  # onto the next leg: turn at the corner's speed
+            events.extend(new)
+            target = self.mission.target()
+            corner = self._corner(target)
         if target is None:
             self._turn_speed = None
             if any(isinstance(e, MissionComplete) for e in events):
@@ -231,9 +234,7 @@ class Navigator:
             out = self._loiter(nav, time_usec, tuple(events))
             return GuidanceOutput(out.setpoint, out.events, None, out.distance_m, out.target_ne)
         self._station = None
-        return self._follow(
-            nav, target.leg, target.speed_mps, target.final, tuple(events), self._corner(target)
-        )
+        return self._follow(nav, target.leg, target.speed_mps, target.final, tuple(events), corner)
 
     def _follow(
         self,
