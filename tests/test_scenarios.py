@@ -35,8 +35,11 @@ CONTRACT_KEYS = {
 # Measured on the wall clock, so they vary with the machine's load. control_overruns is
 # one: in lockstep an overrun is counted but changes nothing the vehicle does, which the
 # identical truth of two runs proves.
+# Keys that depend on the machine's speed: wall time, file names, and what the autopilot
+# counted until it was stopped, a few frames after completion when the machine says.
 WALL_CLOCK_KEYS = {
-    "wall_time_s", "realtime_factor", "startup_wall_s", "tlog", "truth_csv", "control_overruns"
+    "wall_time_s", "realtime_factor", "startup_wall_s", "tlog", "truth_csv", "control_overruns",
+    "estimator_counters",
 }
 
 
