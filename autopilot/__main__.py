@@ -3,14 +3,25 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import signal
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from autopilot.app import Autopilot
-from autopilot.config import ACTUATOR_BACKENDS, load_config
-from autopilot.params import Params
+from autopilot.config import ACTUATOR_BACKENDS, AutopilotConfig, load_config
+from autopilot.estimation import EstimatorConfig
+from autopilot.params import (
+    COMPASS_OFS_NAMES,
+    PARAMETERS,
+    Params,
+    compass_offset_gauss,
+    compass_ofs_params,
+)
+from autopilot.signing import BoatSigning, read_key_file
+from autopilot.state import BoatState, ParamLayers, ParamStore, StateDir
 from drivers.cli import ArgumentParser, fail
 from drivers.errors import JetpilotError
 from drivers.links import LinkError
@@ -40,6 +51,18 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument(
         "--log-dir", metavar="DIR", help="where the .tlog and its summary go (default logs/)"
+    )
+    parser.add_argument(
+        "--state-dir",
+        metavar="DIR",
+        help="what the boat keeps between runs: the parameters a ground station set, the "
+        "mission, the signing key (default state/, beside logs/)",
+    )
+    parser.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing key: a file of 64 hex digits (the SHA-256 of the passphrase "
+        "MAVProxy's `signing setup` takes); links in [links] signed then require it",
     )
     parser.add_argument(
         "--sensors",
@@ -78,13 +101,16 @@ def build_parser() -> ArgumentParser:
         "still on purpose, so the vehicle waits sim_timeout_s before running on without it, "
         "and control overruns are counted but do not trip the failsafe",
     )
-    parser.add_argument("--sysid", type=int, metavar="N", help="MAVLink system id (1..255)")
+    parser.add_argument(
+        "--sysid", type=int, metavar="N", help="MAVLink system id, SYSID_THISMAV (1..255)"
+    )
     parser.add_argument(
         "--param",
         metavar="NAME=VALUE",
         action="append",
         default=[],
-        help="set a parameter at start, e.g. --param WP_SPEED=2 (repeatable)",
+        help="set a parameter at start, e.g. --param WP_SPEED=2 (repeatable); precedence: "
+        "--param > JETPILOT_PARAM_NAME > stored > the config's [params] > defaults",
     )
     return parser
 
@@ -122,6 +148,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "sim": args.sim,
                 "gcs": args.gcs,
                 "log_dir": args.log_dir,
+                "state_dir": args.state_dir,
+                "signing_key": args.signing_key,
                 "sensors": args.sensors,
                 "fc": args.fc,
                 "actuators": args.actuators,
@@ -133,24 +161,49 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "can_node_id": args.can_node_id,
             },
         )
-        overrides = dict(config.params)
-        overrides["SYSID_THISMAV"] = float(config.links.sysid)
+        command_line: dict[str, float] = {}
+        if args.sysid is not None:
+            command_line["SYSID_THISMAV"] = float(args.sysid)
         for text in args.param:
             name, value = _parse_param(text)
-            overrides[name] = value
-        params = Params(overrides=overrides)
+            command_line[name] = value
+        key = read_key_file(config.links.signing_key) if config.links.signing_key else None
+        signed, trusted = _link_indices(config, "signed"), _link_indices(config, "trusted")
     except (JetpilotError, ValueError) as exc:
         fail(PROG, str(exc))
+    state_dir = StateDir(config.links.state_dir)
+    try:
+        layers = ParamLayers(
+            config.params, state_dir.load_params(PARAMETERS), config.env_params, command_line
+        )
+        params = Params(overrides=layers.startup_values())
+    except ValueError as exc:
+        state_dir.close()
+        fail(PROG, str(exc))
+    for note in state_dir.take_notes():
+        print(f"{PROG}: {note}", file=sys.stderr, flush=True)
+    config = dataclasses.replace(config, estimator=_estimator_for(config, params))
+    mission = state_dir.load_mission()
+    state = BoatState(state_dir, ParamStore(state_dir, params, layers))
+    signing = BoatSigning(
+        state_dir, command_line_key=key, required=signed, trusted=trusted, unix_now=time.time
+    )
     log_dir = Path(config.links.log_dir)
     try:
         log_dir.mkdir(parents=True, exist_ok=True)
-        autopilot = Autopilot(config, params, log_dir)
+        autopilot = Autopilot(config, params, log_dir, state=state, signing=signing)
     except OSError as exc:
+        state.close()
         fail(PROG, f"cannot write logs to {log_dir}: {exc.strerror}")
+    if mission:
+        autopilot.gcs.restore_mission(mission)
+        print(f"{PROG}: mission of {len(mission) - 1} item(s) restored from "
+              f"{state_dir.path}", file=sys.stderr, flush=True)  # fmt: skip
     try:
         asyncio.run(_serve(autopilot))
         autopilot.status.exit_reason = "stopped by a signal"
     except LinkError as exc:
+        autopilot.close()
         fail(PROG, str(exc))
     except KeyboardInterrupt:
         autopilot.status.exit_reason = "stopped by Ctrl-C"
@@ -165,6 +218,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
     _write_summary(autopilot)
     return 0
+
+
+def _link_indices(config: AutopilotConfig, key: str) -> list[int]:
+    """`[links] signed` / `trusted` as indices of the ground-station links ("*": all)."""
+    urls = list(config.links.gcs)
+    wanted = getattr(config.links, key)
+    if "*" in wanted:
+        return list(range(len(urls)))
+    indices = []
+    for url in wanted:
+        if url not in urls:
+            raise JetpilotError(
+                f"[links] {key}: {url!r} is not one of the ground-station links ({', '.join(urls)})"
+            )
+        indices.append(urls.index(url))
+    return indices
+
+
+def _estimator_for(config: AutopilotConfig, params: Params) -> EstimatorConfig:
+    """The estimator's config with the hard iron COMPASS_OFS_* hold at start (the config's
+    own numbers when they agree, so a run from the config is bit for bit what it was)."""
+    estimator = config.estimator
+    at_start = {name: params[name] for name in COMPASS_OFS_NAMES}
+    if at_start == compass_ofs_params(estimator.mag_offset_gauss):
+        return estimator
+    return dataclasses.replace(estimator, mag_offset_gauss=compass_offset_gauss(at_start))
 
 
 def _root_cause(exc: BaseException) -> BaseException:

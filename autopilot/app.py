@@ -35,6 +35,8 @@ from autopilot.gcs.server import Message
 from autopilot.host import VehicleHost
 from autopilot.links import MavLink
 from autopilot.params import Params
+from autopilot.signing import BoatSigning
+from autopilot.state import BoatState
 from autopilot.tlog import TlogWriter
 from autopilot.vehicle import SEVERITY_WARNING
 from drivers.fc import FcConnection, FcSource, ServoSink
@@ -66,19 +68,37 @@ class Status:
 
 
 class Autopilot:
-    def __init__(self, config: AutopilotConfig, params: Params, log_dir: Path) -> None:
+    def __init__(
+        self,
+        config: AutopilotConfig,
+        params: Params,
+        log_dir: Path,
+        *,
+        state: BoatState | None = None,
+        signing: BoatSigning | None = None,
+    ) -> None:
+        """`state`: the state folder (parameters, mission); `signing`: the links' signing."""
         self.config = config
         self.params = params
+        self.state = state
+        self.signing = signing
         self.clock = SteppedClock()
         self.host = VehicleHost(
-            config, params, clock=self.clock, tick_timer=time.perf_counter, on_say=self._print
+            config,
+            params,
+            clock=self.clock,
+            tick_timer=time.perf_counter,
+            on_say=self._print,
+            storage=state,
+            signing=signing,
         )
         self.vehicle = self.host.vehicle
         self.runner = self.host.runner
         self.gcs = self.host.gcs
         self.sysid = int(params["SYSID_THISMAV"])
-        self.encoders = [Encoder(self.sysid, COMPID_AUTOPILOT) for _ in range(2)]
-        self.gcs_encoder, self.sim_encoder = self.encoders
+        # One encoder per ground-station link (each signs, or not, on its own), one for the sim.
+        self.sim_encoder = Encoder(self.sysid, COMPID_AUTOPILOT)
+        self.encoders = [self.sim_encoder]
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.log_dir = log_dir
         # The pid keeps two autopilots started in one second with one log dir apart.
@@ -113,8 +133,13 @@ class Autopilot:
         for index, url in enumerate(links.gcs):
             link = await self._open_link(url)
             budget = links.gcs_bytes_per_s or None
+            encoder = Encoder(self.sysid, COMPID_AUTOPILOT)
+            self.encoders.append(encoder)
             log = self.tlog.link(f"gcs{index}", url, self._our_ids)
-            self.gcs_links.append(MavLink(f"gcs{index}", link, self.gcs_encoder, log.write, budget))
+            mavlink = MavLink(f"gcs{index}", link, encoder, log.write, budget)
+            self.gcs_links.append(mavlink)
+            if self.signing is not None:
+                self.signing.attach(index, mavlink)
             self.host.add_gcs_link(index)
         for spec in self.config.sensors:
             await self._open_source(spec)
@@ -126,6 +151,8 @@ class Autopilot:
             self._open_dronecan()
         if links.actuators == "servo":
             await self._open_servo()
+        if self.signing is not None and self.signing.configured:
+            print(f"python -m autopilot: {self.signing.describe()}", file=sys.stderr, flush=True)
         # What the run starts with, beside the tlog, for a replay's re-run (autopilot/tlog.py).
         self.tlog.write_start(self.config, self.params)
 
@@ -237,6 +264,10 @@ class Autopilot:
         for link in self._links:
             link.close()
         self.host.close()
+        if self.signing is not None:
+            self.signing.close()
+        if self.state is not None:
+            self.state.close()  # after signing: its last timestamp goes through the writer
         self.tlog.close()
 
     def summary(self) -> dict[str, object]:
@@ -290,7 +321,14 @@ class Autopilot:
         monotonic clock itself (the runner's catches up with it after each batch)."""
         return self.runner.now_usec() if self.hil is not None else self._wall.now_usec()
 
+    def _note_wall(self) -> None:
+        """Outside lockstep the ground-station failsafe also counts wall time (a live station
+        beats once a wall second however fast the simulation runs): autopilot/failsafe.py."""
+        if not self.config.links.lockstep:
+            self.vehicle.set_wall_time(time.monotonic())
+
     def deliver(self, batch: SampleBatch) -> None:
+        self._note_wall()
         if self.status.free_running and batch.clock_usec is not None:
             self.status.free_running = False
             self.vehicle.say(SEVERITY_WARNING, "Simulator back: following its time again")
@@ -319,6 +357,7 @@ class Autopilot:
             if delay < -period:
                 deadline = time.monotonic()
             await asyncio.sleep(max(0.0, delay))
+            self._note_wall()
             self.runner.advance_to(wall.now_usec())
             self.after_delivery()
 
@@ -352,6 +391,7 @@ class Autopilot:
                     SEVERITY_WARNING,
                     f"Simulator silent for {silent:.2f} s: running on the monotonic clock",
                 )
+            self._note_wall()
             self.runner.advance_to(self._free_run_from_usec + self._wall.now_usec())
             self._gcs_tick()
 
@@ -377,6 +417,7 @@ class Autopilot:
             if received is None:
                 return
             messages, _peer = received
+            self._note_wall()
             replies = host.receive(index, messages)
             if replies:
                 link.send_all(replies)  # one datagram for a datagram's worth of answers
@@ -398,6 +439,13 @@ class Autopilot:
         ]
         for owner in owners:
             for line in owner.take_events():
+                self.host.say(SEVERITY_WARNING, line)
+        if self.signing is not None:
+            self.signing.tick()
+            for line in self.signing.take_events():
+                self.host.say(SEVERITY_WARNING, line)
+        if self.state is not None:
+            for line in self.state.take_notes():
                 self.host.say(SEVERITY_WARNING, line)
 
     def _print(self, time_usec: int, _severity: int, text: str) -> None:

@@ -5,6 +5,13 @@ file (`configs/autopilot.toml` unless `--config` names another) > defaults.
 The file holds the links, the estimator's tunables and overrides of the
 parameter table's defaults (`[params]`), each checked once at start: a bad
 value is a one-line `ConfigError` naming the key.
+
+Parameters have one more layer, between the environment and the file: the
+values a ground station stored in the state folder (`autopilot/state.py`). So
+for a parameter: command line (`--param`, `--sysid`) > environment
+(`JETPILOT_PARAM_<NAME>`, `JETPILOT_SYSID`) > stored > the file (`[params]`,
+`[links] sysid`) > the table's defaults. `load_config` returns the file's and
+the environment's layers apart (`params`, `env_params`) for that reason.
 """
 
 from __future__ import annotations
@@ -16,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from autopilot.estimation.config import EstimatorConfig
-from autopilot.params import PARAMETERS, ParamSpec
+from autopilot.params import COMPASS_OFS_NAMES, PARAMETERS, ParamSpec, compass_ofs_params
 from drivers.can.settings import DroneCanSettings
 from drivers.fc import FcSettings, ServoSettings
 from drivers.nmea import NmeaSettings
@@ -102,6 +109,15 @@ class LinkConfig:
         unit="us",
         doc="how long to poll for the simulator's next frame before sleeping (0: never)",
     )
+    # The state folder: parameters the ground station set, the mission, the signing key.
+    state_dir: str = "state"
+    # MAVLink signing (autopilot/signing.py). `signing_key`: a file holding the 32-byte key
+    # as 64 hex digits. `signed`: the ground-station links (their URLs, or "*" for all)
+    # that, once a key exists, take only signed packets. `trusted`: the links on which
+    # SETUP_SIGNING (a new key) is accepted.
+    signing_key: str = ""
+    signed: tuple[str, ...] = ()
+    trusted: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,6 +132,9 @@ class AutopilotConfig:
     servo: ServoSettings = field(default_factory=ServoSettings)  # [servo]: its PWM outputs
     nmea: NmeaSettings = field(default_factory=NmeaSettings)  # [nmea]: an NMEA receiver
     source: str = "defaults"
+    # The environment's parameter layer (JETPILOT_PARAM_<NAME>, JETPILOT_SYSID); `params`
+    # is the file's ([params] and [links] sysid).
+    env_params: Mapping[str, float] = field(default_factory=dict)
 
     @property
     def sensors(self) -> tuple[SensorSpec, ...]:
@@ -130,7 +149,10 @@ _ENVIRONMENT = {
     "JETPILOT_ACTUATORS": "actuators",
     "JETPILOT_FC": "fc",
     "JETPILOT_SYSID": "sysid",
+    "JETPILOT_STATE_DIR": "state_dir",
+    "JETPILOT_SIGNING_KEY": "signing_key",
 }
+PARAM_VARIABLE_PREFIX = "JETPILOT_PARAM_"
 
 
 def _check_params(table: Any, where: str, specs: tuple[ParamSpec, ...]) -> dict[str, float]:
@@ -179,6 +201,7 @@ def load_config(
         from_dict(LinkConfig, links_table, "links")  # the file's own values first
         estimator = from_dict(EstimatorConfig, data.get("estimator", {}), "estimator")
         params = _check_params(data.get("params", {}), "params", PARAMETERS)
+        _seed_compass_offsets(params, estimator.mag_offset_gauss)
         routes = _check_routes(data.get("routes", {}), "routes")
         can_table = dict(data.get("dronecan", {}))
         _dronecan(can_table, "dronecan.")
@@ -188,13 +211,20 @@ def load_config(
         _check_backends(from_dict(LinkConfig, links_table, "links"), "links.")
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
+    if "sysid" in links_table:
+        # [links] sysid is SYSID_THISMAV's value from the file (SYSID_THISMAV in [params]
+        # would say the same twice; the [links] key wins, as it did before there were layers).
+        params["SYSID_THISMAV"] = float(links_table["sysid"])
     env = environ if environ is not None else os.environ
+    env_params = _environment_params(env)
     for variable, key in _ENVIRONMENT.items():
         value = env.get(variable)
         if value is None:
             continue
         links_table[key] = _environment_value(variable, key, value)
         _revalidate(links_table, variable)
+        if key == "sysid":
+            env_params["SYSID_THISMAV"] = float(links_table[key])
     for key, value in (overrides or {}).items():
         if value is None:
             continue
@@ -224,6 +254,7 @@ def load_config(
         servo=servo,
         nmea=nmea,
         source=where,
+        env_params=env_params,
     )
 
 
@@ -248,6 +279,45 @@ def _dronecan(table: dict[str, Any], prefix: str, origin: str | None = None) -> 
         if prefix and not reason.startswith(prefix):
             reason = prefix + reason
         raise ConfigError(reason) from None
+
+
+def _seed_compass_offsets(params: dict[str, float], offset_gauss: tuple[float, ...]) -> None:
+    """The config's hard iron (`[estimator] mag_offset_gauss`) is what COMPASS_OFS_* say at
+    this layer, so a ground station shows the calibration the boat flies with. Both given
+    and different is an error: which one holds would be a guess."""
+    seeded = compass_ofs_params(offset_gauss)
+    given = {name: params[name] for name in COMPASS_OFS_NAMES if name in params}
+    if not given:
+        if any(offset_gauss):
+            params.update(seeded)
+        return
+    if any(offset_gauss) and any(abs(given.get(n, 0.0) - v) > 1e-9 for n, v in seeded.items()):
+        raise ConfigError(
+            "params.COMPASS_OFS_*: disagrees with estimator.mag_offset_gauss "
+            f"({offset_gauss} gauss is COMPASS_OFS {tuple(seeded.values())} mGauss); give one"
+        )
+
+
+def _environment_params(env: Mapping[str, str]) -> dict[str, float]:
+    """JETPILOT_PARAM_<NAME>=VALUE for every parameter; a bad one names its variable."""
+    by_name = {spec.name: spec for spec in PARAMETERS}
+    values: dict[str, float] = {}
+    for variable in sorted(env):
+        if not variable.startswith(PARAM_VARIABLE_PREFIX):
+            continue
+        name = variable[len(PARAM_VARIABLE_PREFIX) :]
+        spec = by_name.get(name)
+        if spec is None:
+            raise ConfigError(f"{variable}: {name!r} is not a parameter")
+        try:
+            value = float(env[variable])
+        except ValueError:
+            raise ConfigError(f"{variable}: must be a number, got {env[variable]!r}") from None
+        reason = spec.check(value)
+        if reason is not None:
+            raise ConfigError(f"{variable}: {reason.split(': ', 1)[1]}")
+        values[name] = value
+    return values
 
 
 def _environment_value(variable: str, key: str, value: str) -> Any:

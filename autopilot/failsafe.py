@@ -6,9 +6,18 @@ ArduPilot, clearing never switches the mode back; the operator does.
 
 - gcs: no heartbeat from the ground station (SYSID_MYGCS; the GCS layer
   decides which heartbeats count) for FS_GCS_TIMEOUT, only after one was seen,
-  only while armed and only with FS_GCS_ENABLE on. As in ArduPilot Rover:
+  only while armed and only with FS_GCS_ENABLE on. As in ArduPilot Rover, the
+  action comes once the loss has lasted FS_TIMEOUT more, never in RTL, and in
+  HOLD only with FS_OPTIONS bit 0 ("Failsafe enabled in Hold mode"):
   FS_GCS_ENABLE 2 carries on in AUTO, otherwise FS_ACTION acts: 0 nothing,
   1 RTL (HOLD if RTL is impossible), 2 HOLD.
+  The silence is counted on the vehicle's clock; when the host also gives its
+  wall clock (a simulation sped up outside lockstep, where a live ground station
+  beats once a wall second while vehicle time runs faster), it is the shorter
+  of the two: at 1x they agree and nothing is weakened, at 10x ten vehicle
+  seconds between two beats of a live station are one wall second, not a loss.
+  In lockstep the host gives none, and the runner's ground station beats on
+  vehicle time.
 - gps: GPS silent past FS_GPS_TIMEOUT or without a 3D fix: reported only. The
   estimator dead-reckons through an outage and the mission goes on while its
   position stays healthy; a short outage must not stop a mission.
@@ -33,6 +42,7 @@ from autopilot.params import (
     FS_ACTION_RTL,
     FS_GCS_CONTINUE_AUTO,
     FS_GCS_DISABLED,
+    FS_OPTION_ACTIVE_IN_HOLD,
     Params,
 )
 from autopilot.types import NavState
@@ -46,10 +56,14 @@ class Failsafes:
         self._params = params
         self.active: dict[str, bool] = dict.fromkeys(FAILSAFES, False)
         self._gcs_usec: int | None = None
+        self._gcs_wall_s: float | None = None
+        self._gcs_lost_usec: int | None = None  # when the ground station's loss began
+        self._last_time_usec = 0
         self._overruns = 0
 
-    def note_gcs_heartbeat(self, time_usec: int) -> None:
+    def note_gcs_heartbeat(self, time_usec: int, wall_s: float | None = None) -> None:
         self._gcs_usec = time_usec
+        self._gcs_wall_s = wall_s
 
     def note_tick(self, overran: bool) -> None:
         """One control tick finished: did it miss its deadline?"""
@@ -66,19 +80,30 @@ class Failsafes:
         return command
 
     def update(
-        self, machine: ModeMachine, nav: NavState | None, sensors: SensorWatch, time_usec: int
+        self,
+        machine: ModeMachine,
+        nav: NavState | None,
+        sensors: SensorWatch,
+        time_usec: int,
+        wall_s: float | None = None,
     ) -> list[str]:
-        """Check every failsafe, act on the machine, return the messages to send."""
+        """Check every failsafe, act on the machine, return the messages to send. `wall_s` is
+        the host's monotonic clock, given only outside lockstep (see the module's doc)."""
         p = self._params
         out: list[str] = []
+        self._last_time_usec = time_usec
 
-        gcs_silent = None if self._gcs_usec is None else (time_usec - self._gcs_usec) * 1e-6
+        gcs_silent = self._gcs_silent_s(time_usec, wall_s)
         gcs_lost = (
             gcs_silent is not None
             and gcs_silent > p["FS_GCS_TIMEOUT"]
             and p["FS_GCS_ENABLE"] != FS_GCS_DISABLED
         )
-        if gcs_lost and machine.armed and not self.active["gcs"]:
+        if not gcs_lost:
+            self._gcs_lost_usec = None
+        elif self._gcs_lost_usec is None:
+            self._gcs_lost_usec = time_usec
+        if gcs_lost and machine.armed and not self.active["gcs"] and self._gcs_acts(machine):
             self.active["gcs"] = True
             out.append(
                 f"Failsafe: GCS lost for {gcs_silent:.1f} s, {self._gcs_action(machine, nav)}"
@@ -144,6 +169,24 @@ class Failsafes:
             self.active["overrun"] = False
             out.append("Failsafe cleared: control loop on time")
         return out
+
+    def _gcs_silent_s(self, time_usec: int, wall_s: float | None) -> float | None:
+        if self._gcs_usec is None:
+            return None
+        silent = (time_usec - self._gcs_usec) * 1e-6
+        if wall_s is not None and self._gcs_wall_s is not None:
+            silent = min(silent, wall_s - self._gcs_wall_s)
+        return silent
+
+    def _gcs_acts(self, machine: ModeMachine) -> bool:
+        """ArduPilot Rover's gate on the action: the loss lasted FS_TIMEOUT, the boat is not
+        going home already, and HOLD only with FS_OPTIONS' "Failsafe enabled in Hold mode"."""
+        p = self._params
+        assert self._gcs_lost_usec is not None
+        lasted_s = (self._last_time_usec - self._gcs_lost_usec) * 1e-6
+        if lasted_s < p["FS_TIMEOUT"] or machine.mode == RTL:
+            return False
+        return machine.mode != HOLD or bool(int(p["FS_OPTIONS"]) & FS_OPTION_ACTIVE_IN_HOLD)
 
     def _gps_cause(self, sensors: SensorWatch, time_usec: int) -> str | None:
         gps_silent = sensors.silent_s("gps", time_usec)

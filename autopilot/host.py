@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 
 from autopilot.clock import SteppedClock
 from autopilot.config import AutopilotConfig
+from autopilot.gcs.host_api import SigningApi, StorageApi
 from autopilot.gcs.server import GcsServer, Message
 from autopilot.guidance.events import WaypointReached
 from autopilot.params import Params
@@ -47,9 +48,12 @@ class VehicleHost:
         clock: SteppedClock | None = None,
         tick_timer: Callable[[], float] | None = None,
         on_say: Say | None = None,
+        storage: StorageApi | None = None,
+        signing: SigningApi | None = None,
     ) -> None:
         """`tick_timer` (the host's performance counter) measures overruns; `on_say` hears
-        every line the vehicle says, before it goes out as a STATUSTEXT."""
+        every line the vehicle says, before it goes out as a STATUSTEXT; `storage` and
+        `signing` are the ground-station server's (the state folder, the links' signing)."""
         self.config = config
         self.params = params
         self.clock = clock if clock is not None else SteppedClock()
@@ -66,7 +70,12 @@ class VehicleHost:
         simulated = any(spec.kind == "hil" for spec in config.sensors)
         period = SIM_FRAME_S if simulated else params["CTRL_TS"]
         self.gcs = GcsServer(
-            self.vehicle, params, sysid=int(params["SYSID_THISMAV"]), telemetry_period_s=period
+            self.vehicle,
+            params,
+            sysid=int(params["SYSID_THISMAV"]),
+            telemetry_period_s=period,
+            storage=storage,
+            signing=signing,
         )
         self.on_say = on_say
         self._state_changed = True  # the vehicle changed since the last ground-station tick

@@ -1,9 +1,12 @@
 """A ground-station link: MAVLink 2 over any `drivers.links.Link`, logged both ways.
 
 It owns the link, a parser per peer (a byte stream from a TCP client or a serial
-radio may cut a packet anywhere; two TCP clients' streams must not mix), the
-encoder and the counters of what it dropped. Every packet in and out goes to
-the tlog. What a message means is decided by `GcsServer` and `Vehicle`.
+radio may cut a packet anywhere; two TCP clients' streams must not mix), its
+encoder (one per link: each link signs, or not, on its own) and the counters of
+what it dropped. Every packet in and out goes to the tlog. What a message means
+is decided by `GcsServer` and `Vehicle`; whether a packet is signed well
+enough, by the parsers, with the key `use_signing` gives them (which links
+require it is autopilot/signing.py's decision).
 
 A byte budget keeps a slow link (a 57600-baud telemetry radio) usable: the
 streamed telemetry is thinned, lowest priority first, while the link is over
@@ -19,7 +22,7 @@ from collections.abc import Callable, Sequence
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from drivers.links import Link, Peer
-from drivers.mavlink import Encoder, MAVLinkMessage, Parser
+from drivers.mavlink import Encoder, MAVLinkMessage, Parser, Signing
 
 LogSink = Callable[[bytes], None]
 # Under a 1500-byte Ethernet MTU with IP and UDP headers: batches never fragment.
@@ -99,6 +102,17 @@ class MavLink:
         self.budget = ByteBudget(bytes_per_s) if bytes_per_s else None
         self.dropped: dict[str, int] = {}
         self.events: list[str] = []
+        self._signing: Signing | None = None
+        self._require_signed = False
+
+    def use_signing(self, signing: Signing | None, required: bool, link_id: int) -> None:
+        """Check signed packets with `signing` (None: no key); with `required`, refuse
+        unsigned ones (but heartbeats and radio status) and sign what goes out."""
+        self._signing = signing
+        self._require_signed = required
+        self._encoder.sign_with(signing if required else None, link_id)
+        for parser in self._parsers.values():
+            parser.use_signing(signing, required)
 
     @property
     def url(self) -> str:
@@ -154,7 +168,9 @@ class MavLink:
         data, peer = got
         parser = self._parsers.get(peer)
         if parser is None:
-            parser = self._parsers[peer] = Parser(stream=self.link.stream)
+            parser = self._parsers[peer] = Parser(
+                stream=self.link.stream, signing=self._signing, require_signed=self._require_signed
+            )
         messages = parser.feed(data)
         for msg in messages:
             self._log(bytes(msg.get_msgbuf()))
@@ -167,6 +183,9 @@ class MavLink:
             for kind, count in parser.stats.bad.items():
                 bad[kind] = bad.get(kind, 0) + count
         return bad
+
+    def bad_counts(self) -> dict[str, int]:
+        return self.bad_packets
 
     def take_events(self) -> list[str]:
         events, self.events = [*self.events, *self.link.take_events()], []

@@ -9,6 +9,9 @@ Modes:
   negative; when x is 0, z 0..1000 drives forward. y -1000..1000 is the
   nozzle (r when y is 0), positive to starboard, not flipped astern (as a jet
   boat's helm). Stick silent for FS_MAN_TIMEOUT: motor idle, nozzle centred.
+  A ground station's RC override (RC_CHANNELS_OVERRIDE, autopilot/rc_override.py)
+  drives the same way, throttle as x and steering as y, and times out by
+  RC_OVERRIDE_TIME; when both come, the newer one drives.
 - ACRO 1 and STEERING 3: manual-like, exactly as MANUAL (no rate or speed
   stabilisation on this boat), so ground stations that pick them still drive.
 - HOLD 4: motor idle, nozzle centred, bucket up.
@@ -96,6 +99,7 @@ class ModeMachine:
         self.armed = False
         self.changed = True  # mode or arming changed since the shell last looked (heartbeat now)
         self._stick: ManualInput | None = None
+        self._rc_stick: ManualInput | None = None
         self._last_command = safe_command(0)
 
     # --- mode and arming ------------------------------------------------------------
@@ -159,6 +163,21 @@ class ModeMachine:
     def manual_control(self, stick: ManualInput) -> None:
         self._stick = stick
 
+    def rc_sticks(self, stick: ManualInput | None) -> None:
+        """The RC override's sticks now (None: no live override); the shell's RcOverride
+        keeps its channels and their timeout."""
+        self._rc_stick = stick
+
+    def _live_stick(self, time_usec: int) -> ManualInput | None:
+        """The newer of MANUAL_CONTROL (within FS_MAN_TIMEOUT) and the RC override."""
+        stick = self._stick
+        if stick is not None and time_usec - stick.time_usec > self.params["FS_MAN_TIMEOUT"] * 1e6:
+            stick = None
+        rc = self._rc_stick
+        if rc is not None and (stick is None or rc.time_usec >= stick.time_usec):
+            return rc
+        return stick
+
     def mission_start(self, nav: NavState | None, seq: int = 1) -> str | None:
         """MISSION_START: AUTO from item `seq` (1 = the beginning)."""
         reason = self.mode_refusal(AUTO, nav)
@@ -201,9 +220,8 @@ class ModeMachine:
             self.controllers.idle(time_usec)
             return self._out(safe_command(time_usec), None, None)
         if self.mode in MANUAL_MODES:
-            stick = self._stick
-            timeout_us = self.params["FS_MAN_TIMEOUT"] * 1e6
-            if stick is None or time_usec - stick.time_usec > timeout_us:
+            stick = self._live_stick(time_usec)
+            if stick is None:
                 return self._out(safe_command(time_usec), None, None)
             return self._out(manual_command(stick, time_usec), None, None)
         if nav is None:

@@ -39,18 +39,31 @@ class ParamSpec:
             raise ValueError(f"parameter name {self.name!r} must be upper-case, at most 16 chars")
         if not self.lo <= self.default <= self.hi:
             raise ValueError(f"{self.name}: default {self.default} outside [{self.lo}, {self.hi}]")
-        every_value = set(range(int(self.lo), int(self.hi) + 1))
-        if self.values is not None and (not self.integral or set(self.values) != every_value):
-            raise ValueError(f"{self.name}: an enumeration names every value of its range")
+        if self.values is not None and (
+            not self.integral
+            or (min(self.values), max(self.values)) != (self.lo, self.hi)
+            or self.default not in self.values
+        ):
+            raise ValueError(f"{self.name}: an enumeration's range is its values, its default one")
+
+    @property
+    def read_only(self) -> bool:
+        """A range of one value: what it says is a fact of this boat, not a setting."""
+        return self.lo == self.hi
 
     def check(self, value: float) -> str | None:
         """The reason `value` cannot be stored, or None when it can."""
         if not math.isfinite(value):
             return f"{self.name}: {value} is not a finite number"
+        if self.read_only and value != self.lo:
+            return f"{self.name}: read-only ({self.lo:g}: {self.description})"
         if not self.lo <= value <= self.hi:
             return f"{self.name}: {value:g} outside [{self.lo:g}, {self.hi:g}] {self.unit}".rstrip()
         if self.integral and value != round(value):
             return f"{self.name}: {value:g} must be a whole number"
+        if self.values is not None and int(value) not in self.values:
+            allowed = ", ".join(f"{v} {meaning}" for v, meaning in self.values.items())
+            return f"{self.name}: {value:g} is not one of {allowed}"
         return None
 
 
@@ -64,6 +77,20 @@ FS_ACTION_HOLD = 2
 FS_GCS_DISABLED = 0
 FS_GCS_ENABLED = 1
 FS_GCS_CONTINUE_AUTO = 2
+FS_OPTION_ACTIVE_IN_HOLD = 1  # FS_OPTIONS bit 0
+
+FRAME_CLASS_BOAT = 2
+RC_CHANNELS = 8  # RC1_.. RC8_: the channels of RC_CHANNELS_OVERRIDE this boat reads
+# ArduPilot Rover's mode numbers and names (MODE1's @Values), for those this boat flies.
+ROVER_MODE_VALUES = {
+    0: "Manual", 1: "Acro", 3: "Steering", 4: "Hold", 5: "Loiter", 10: "Auto", 11: "RTL",
+    12: "SmartRTL", 15: "Guided",
+}  # fmt: skip
+# The hard-iron offset of the config file (`[estimator] mag_offset_gauss`) is what
+# COMPASS_OFS_* say, in ArduPilot's sign (added to the field) and unit (milligauss).
+COMPASS_OFS_NAMES = ("COMPASS_OFS_X", "COMPASS_OFS_Y", "COMPASS_OFS_Z")
+INS_ACCOFFS_NAMES = ("INS_ACCOFFS_X", "INS_ACCOFFS_Y", "INS_ACCOFFS_Z")
+MILLIGAUSS_PER_GAUSS = 1000.0
 
 
 def _p(
@@ -298,8 +325,167 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         60.0,
         "s",
         "Arming waits until every estimator innovation has passed its gate this long",
+    # --- Issue 12: the ground station's side. ------------------------------------------------
+    # Manual control from a ground station's RC_CHANNELS_OVERRIDE (MAVProxy's `rc`), mapped as
+    # ArduPilot Rover maps its channels (its roll channel steers). Channels above RC8 are not
+    # read. The ranges default to 1000..2000 us, MAVLink's override range: there is no radio
+    # receiver to calibrate, the ground station is the radio.
+    _p(
+        "RCMAP_ROLL",
+        1,
+        1,
+        8,
+        "",
+        "RC channel of the steering (the nozzle), Rover's roll channel",
+        integral=True,
+    ),
+    _p(
+        "RCMAP_PITCH",
+        2,
+        1,
+        8,
+        "",
+        "RC channel Rover calls pitch; nothing on this boat reads it",
+        integral=True,
+    ),
+    _p(
+        "RCMAP_THROTTLE",
+        3,
+        1,
+        8,
+        "",
+        "RC channel of the throttle: above its trim ahead, below it astern",
+        integral=True,
+    ),
+    _p(
+        "RCMAP_YAW",
+        4,
+        1,
+        8,
+        "",
+        "RC channel Rover uses for lateral thrust; nothing on this boat reads it",
+        integral=True,
+    ),
+    *(
+        spec
+        for channel in range(1, RC_CHANNELS + 1)
+        for spec in (
+            _p(
+                f"RC{channel}_MIN",
+                1000,
+                800,
+                2200,
+                "PWM",
+                f"RC channel {channel}: override value of full negative",
+                integral=True,
+            ),
+            _p(
+                f"RC{channel}_TRIM",
+                1500,
+                800,
+                2200,
+                "PWM",
+                f"RC channel {channel}: override value of the centre",
+                integral=True,
+            ),
+            _p(
+                f"RC{channel}_MAX",
+                2000,
+                800,
+                2200,
+                "PWM",
+                f"RC channel {channel}: override value of full positive",
+                integral=True,
+            ),
+        )
+    ),
+    _p(
+        "RC_OVERRIDE_TIME",
+        3.0,
+        0.0,
+        120.0,
+        "s",
+        "RC override silent this long: back to idle (0 refuses overrides)",
+    ),
+    # The RC mode switch: the MODE_CH channel's override value picks MODE1..MODE6 by
+    # ArduPilot's six bands (MAVProxy's `switch N`).
+    _p("MODE_CH", 8, 0, 8, "", "RC channel of the mode switch (0: none)", integral=True),
+    *(
+        _enum(f"MODE{n}", 0, f"Mode for switch position {n} ({band})", ROVER_MODE_VALUES)
+        for n, band in enumerate(
+            (
+                "910 to 1230 and above 2049",
+                "1231 to 1360",
+                "1361 to 1490",
+                "1491 to 1620",
+                "1621 to 1749",
+                "1750 to 2049",
+            ),
+            start=1,
+        )
+    ),
+    # Failsafes, as ArduPilot Rover times and gates them.
+    _p(
+        "FS_TIMEOUT",
+        1.5,
+        1.0,
+        100.0,
+        "s",
+        "A failsafe condition (the ground station lost) lasts this long before FS_ACTION",
+    ),
+    _enum(
+        "FS_OPTIONS",
+        0,
+        "Failsafe options",
+        {0: "None", FS_OPTION_ACTIVE_IN_HOLD: "Failsafe enabled in Hold mode"},
+    ),
+    # What the boat is; facts, read-only.
+    _enum("FRAME_CLASS", FRAME_CLASS_BOAT, "Frame class (read-only)", {FRAME_CLASS_BOAT: "Boat"}),
+    _p("COMPASS_DEV_ID", 1, 1, 1, "", "A magnetometer: the sensor source's (read-only)"),
+    _p("COMPASS_DEV_ID2", 0, 0, 0, "", "No second magnetometer (read-only)"),
+    _p("COMPASS_DEV_ID3", 0, 0, 0, "", "No third magnetometer (read-only)"),
+    _enum(
+        "COMPASS_USE", 1, "Heading from the compass (read-only: no other source)", {1: "Enabled"}
+    ),
+    # Calibrations: zero unless one was made (the config's hard iron seeds COMPASS_OFS_*).
+    *(
+        _p(
+            name,
+            0.0,
+            -400.0,
+            400.0,
+            "mGauss",
+            f"Compass hard-iron offset added to the {axis} field (calibration)",
+        )
+        for name, axis in zip(COMPASS_OFS_NAMES, "xyz", strict=True)
+    ),
+    *(
+        _p(
+            name,
+            0.0,
+            -3.5,
+            3.5,
+            "m/s/s",
+            f"Accelerometer offset taken from the {axis} reading (calibration)",
+        )
+        for name, axis in zip(INS_ACCOFFS_NAMES, "xyz", strict=True)
     ),
 )
+
+
+def compass_ofs_params(offset_gauss: Sequence[float]) -> dict[str, float]:
+    """COMPASS_OFS_* (milligauss, added to the field, ArduPilot's sign) for a hard-iron
+    offset as the estimator's config holds it (gauss, taken from the field)."""
+    return {
+        name: -value * MILLIGAUSS_PER_GAUSS
+        for name, value in zip(COMPASS_OFS_NAMES, offset_gauss, strict=True)
+    }
+
+
+def compass_offset_gauss(values: Mapping[str, float]) -> tuple[float, float, float]:
+    """The estimator's hard-iron offset (gauss, taken from the field) from COMPASS_OFS_*."""
+    x, y, z = (-values[name] / MILLIGAUSS_PER_GAUSS for name in COMPASS_OFS_NAMES)
+    return (x, y, z)
 
 
 class Params:

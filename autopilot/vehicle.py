@@ -7,6 +7,12 @@ returns the actuator command; the ground-station layer reaches it through the
 (refusals, failsafes, rejected samples) collect in `messages`, which the shell
 drains into STATUSTEXT and its log. Nothing here reads a clock or does I/O.
 
+Calibration parameters act on the samples before the estimator sees them:
+INS_ACCOFFS_* are taken from the accelerometer, and COMPASS_OFS_* (ArduPilot's
+sign: added to the field, in milligauss) correct the magnetometer by their
+change since start (the estimator's config holds the offset the process
+started with: autopilot/params.py's `compass_offset_gauss` makes it from them).
+
 The local frame's origin is the first good GPS fix (the estimator sets it);
 home starts there, as ArduPilot sets home at the first fix. The mode machine,
 whose guidance needs that frame, is built at that moment; until then the
@@ -31,7 +37,13 @@ from autopilot.guidance.events import CurrentItemChanged, MissionComplete, Waypo
 from autopilot.guidance.navigator import Task
 from autopilot.mission_items import MissionItem
 from autopilot.modes import AUTO, HOLD, ManualInput, ModeMachine, VehicleOutput, mode_name
-from autopilot.params import Params
+from autopilot.params import (
+    COMPASS_OFS_NAMES,
+    INS_ACCOFFS_NAMES,
+    MILLIGAUSS_PER_GAUSS,
+    Params,
+)
+from autopilot.rc_override import RcOverride
 from autopilot.types import NavState
 from drivers.geo import LocalFrame
 from drivers.samples import (
@@ -61,6 +73,7 @@ class Message:
     text: str
 
 
+
 class Vehicle:
     def __init__(self, params: Params, estimator_config: EstimatorConfig) -> None:
         self.params = params
@@ -81,15 +94,44 @@ class Vehicle:
         self._said: set[str] = set()
         self._bad_seen: dict[str, int] = {}
         self._time_usec = 0
+        self.rc = RcOverride(params)
+        self._wall_s: float | None = None  # the host's clock, outside lockstep only
+        # COMPASS_OFS_* at start: the estimator's config already holds that offset.
+        self._compass_ofs0 = tuple(params[name] for name in COMPASS_OFS_NAMES)
+        self._mag_fix_gauss = (0.0, 0.0, 0.0)
+        self._accel_offset = (0.0, 0.0, 0.0)
+        self._calibrations_changed()
+        params.observe(self._on_param)
+
+    def _on_param(self, name: str, _value: float) -> None:
+        if name in COMPASS_OFS_NAMES or name in INS_ACCOFFS_NAMES:
+            self._calibrations_changed()
+
+    def _calibrations_changed(self) -> None:
+        p = self.params
+        fix = tuple(
+            (p[name] - start) / MILLIGAUSS_PER_GAUSS
+            for name, start in zip(COMPASS_OFS_NAMES, self._compass_ofs0, strict=True)
+        )
+        self._mag_fix_gauss = (fix[0], fix[1], fix[2])
+        self._accel_offset = (p["INS_ACCOFFS_X"], p["INS_ACCOFFS_Y"], p["INS_ACCOFFS_Z"])
 
     # --- samples ---------------------------------------------------------------------------
 
     def on_imu(self, sample: ImuSample) -> None:
         self._time_usec = max(self._time_usec, sample.time_usec)
+        ox, oy, oz = self._accel_offset
+        if ox or oy or oz:
+            ax, ay, az = sample.accel_mps2
+            sample = ImuSample(sample.time_usec, (ax - ox, ay - oy, az - oz), sample.gyro_radps)
         if self._valid("imu", self.estimator.on_imu(sample)):
             self.sensors.note_imu(sample)
 
     def on_mag(self, sample: MagSample) -> None:
+        fx, fy, fz = self._mag_fix_gauss
+        if fx or fy or fz:
+            mx, my, mz = sample.field_gauss
+            sample = MagSample(sample.time_usec, (mx + fx, my + fy, mz + fz))
         if self._valid("mag", self.estimator.on_mag(sample)):
             self.sensors.note_mag(sample)
 
@@ -158,7 +200,8 @@ class Vehicle:
             self.command = ActuatorCommand(time_usec, 0.0, 0.0, 0.0)
             return self.command
         nav = self.nav()
-        for text in self.failsafes.update(machine, nav, self.sensors, time_usec):
+        self._read_rc(machine, nav, time_usec)
+        for text in self.failsafes.update(machine, nav, self.sensors, time_usec, self._wall_s):
             self.say(SEVERITY_CRITICAL, text)
         rpm = self._rpm
         fresh_rpm = (
@@ -175,6 +218,28 @@ class Vehicle:
                 self._mission_current = event.seq
         self.command = self.failsafes.apply(output.command)
         return self.command
+
+    def _read_rc(self, machine: ModeMachine, nav: NavState | None, time_usec: int) -> None:
+        """The RC override: its sticks for the manual modes, its mode switch."""
+        sticks = self.rc.sticks(time_usec)
+        machine.rc_sticks(
+            None
+            if sticks is None
+            else ManualInput(
+                sticks.time_usec, sticks.throttle * 1000.0, sticks.steering * 1000.0, 0.0, 0.0
+            )
+        )
+        position = self.rc.switch_change(time_usec)
+        if position is None:
+            return
+        mode = int(self.params[f"MODE{position}"])
+        if mode == machine.mode:
+            return
+        reason = machine.set_mode(mode, nav)
+        if reason is None:
+            self.say(SEVERITY_INFO, f"Mode {mode_name(mode)} (RC switch position {position})")
+        else:
+            self.say(SEVERITY_WARNING, f"RC switch position {position}: {reason}")
 
     def take_events(self) -> tuple[object, ...]:
         """Guidance events of the last tick (waypoint reached, current item, complete)."""
@@ -353,7 +418,17 @@ class Vehicle:
 
     def note_gcs_heartbeat(self, now: float) -> None:
         """The ground station was heard at `now` seconds of the vehicle clock (GcsServer's)."""
-        self.failsafes.note_gcs_heartbeat(round(now * 1e6))
+        self.failsafes.note_gcs_heartbeat(round(now * 1e6), self._wall_s)
+
+    def set_wall_time(self, wall_s: float | None) -> None:
+        """The host's monotonic clock now, for the ground-station failsafe outside lockstep
+        (autopilot/failsafe.py); a host in lockstep never calls it."""
+        self._wall_s = wall_s
+
+    def rc_override(self, channels: tuple[int | None, ...]) -> None:
+        """RC_CHANNELS_OVERRIDE's channels 1..8, checked: a pulse width, None (leave as it
+        is) or 0 (release)."""
+        self.rc.update(channels, self._time_usec)
 
     def manual_control(self, x: float, y: float, z: float, r: float, buttons: int) -> None:
         if self.machine is not None:

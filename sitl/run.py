@@ -49,6 +49,13 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument("--log-dir", metavar="DIR", default="logs", help="where the tlog goes")
     parser.add_argument(
+        "--state-dir",
+        metavar="DIR",
+        default="state",
+        help="the autopilot's state folder: parameters a ground station set, the mission, the "
+        "signing key (default state/)",
+    )
+    parser.add_argument(
         "--truth", metavar="FILE.csv", help="write the simulator's true state to this CSV"
     )
     return parser
@@ -67,6 +74,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"udpin:127.0.0.1:{args.sim_port}",
         "--log-dir",
         args.log_dir,
+        "--state-dir",
+        args.state_dir,
     ]
     for url in args.gcs or []:
         autopilot_args += ["--gcs", url]

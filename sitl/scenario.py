@@ -160,6 +160,8 @@ class Runner:
                 f"udpout:127.0.0.1:{gcs_port}",
                 "--log-dir",
                 str(log_dir),
+                "--state-dir",
+                str(self.work_dir / "state"),  # a scenario never meets a user's stored state
                 "--lockstep",
                 *param_args,
                 *self.can_args,

@@ -25,6 +25,18 @@ WPNAV_CPP = f"libraries/AR_WPNav/AR_WPNav.cpp, {ROVER_463}"
 # ARMING_CHECK is a bitmask whose bit 0 is "All" (default 1) and 0 runs no check, up to
 # 4.6.x; master later replaced it by ARMING_SKIPCHK.
 ARMING_CPP = "libraries/AP_Arming/AP_Arming.cpp, ArduPilot 4.x (ARMING_CHECK bitmask, bit 0 All)"
+# Libraries Rover-4.6.3 builds whose @Param blocks were read at ArduPilot master (the index
+# holds them at other commits than 4.6.3's); each block below is the same in the 4.x files read.
+_LIBRARY = "read at master; the library Rover-4.6.3 builds"
+RCMAPPER_CPP = f"libraries/AP_RCMapper/AP_RCMapper.cpp ({_LIBRARY})"
+RC_CHANNEL_CPP = f"libraries/RC_Channel/RC_Channel.cpp ({_LIBRARY})"
+RC_CHANNELS_VARINFO = f"libraries/RC_Channel/RC_Channels_VarInfo.h ({_LIBRARY})"
+COMPASS_CPP = f"libraries/AP_Compass/AP_Compass.cpp ({_LIBRARY})"
+INS_CPP = f"libraries/AP_InertialSensor/AP_InertialSensor_Params.cpp ({_LIBRARY})"
+ROVER_MODES = {
+    0: "Manual", 1: "Acro", 3: "Steering", 4: "Hold", 5: "Loiter", 6: "Follow", 7: "Simple",
+    8: "Dock", 9: "Circle", 10: "Auto", 11: "RTL", 12: "SmartRTL", 15: "Guided",
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -95,6 +107,40 @@ DEFINITIONS: dict[str, ArduPilotParam] = {
     "WP_ACCEL": ArduPilotParam("m/s/s", 0, 100, None, WPNAV_CPP),
     "WP_JERK": ArduPilotParam("m/s/s/s", 0, 100, None, WPNAV_CPP),
     "ARMING_CHECK": ArduPilotParam("", None, None, {0: "None", 1: "All"}, ARMING_CPP),
+    # Rover/Parameters.cpp: MODE_CH has neither range nor values; MODE1..6 share MODE1's.
+    "MODE_CH": ArduPilotParam("", None, None, None, PARAMETERS_CPP),
+    **{
+        f"MODE{n}": ArduPilotParam("", None, None, ROVER_MODES, PARAMETERS_CPP)
+        for n in range(1, 7)
+    },
+    # FS_OPTIONS is a bitmask (0: Failsafe enabled in Hold mode), read as values.
+    "FS_OPTIONS": ArduPilotParam(
+        "", None, None, {0: "None", 1: "Failsafe enabled in Hold mode"}, PARAMETERS_CPP
+    ),
+    "FRAME_CLASS": ArduPilotParam(
+        "", None, None, {0: "Undefined", 1: "Rover", 2: "Boat", 3: "BalanceBot"}, PARAMETERS_CPP
+    ),
+    **{
+        f"RCMAP_{axis}": ArduPilotParam("", 1, 16, None, RCMAPPER_CPP)
+        for axis in ("ROLL", "PITCH", "THROTTLE", "YAW")
+    },
+    **{
+        f"RC{channel}_{end}": ArduPilotParam("PWM", 800, 2200, None, RC_CHANNEL_CPP)
+        for channel in range(1, 17)
+        for end in ("MIN", "TRIM", "MAX")
+    },
+    "RC_OVERRIDE_TIME": ArduPilotParam("s", 0, 120, None, RC_CHANNELS_VARINFO),
+    # COMPASS_DEV_IDn are @ReadOnly with neither range nor values.
+    **{
+        name: ArduPilotParam("", None, None, None, COMPASS_CPP)
+        for name in ("COMPASS_DEV_ID", "COMPASS_DEV_ID2", "COMPASS_DEV_ID3")
+    },
+    "COMPASS_USE": ArduPilotParam("", None, None, {0: "Disabled", 1: "Enabled"}, COMPASS_CPP),
+    **{
+        f"COMPASS_OFS_{axis}": ArduPilotParam("mGauss", -400, 400, None, COMPASS_CPP)
+        for axis in "XYZ"
+    },
+    **{f"INS_ACCOFFS_{axis}": ArduPilotParam("m/s/s", -3.5, 3.5, None, INS_CPP) for axis in "XYZ"},
 }
 
 # Every Rover 4.6.3 parameter under the prefixes we use, and the vehicle's own top-level and
@@ -121,6 +167,13 @@ NAMES: frozenset[str] = frozenset(
         # libraries/AP_Arming/AP_Arming.cpp (ARMING_)
         "ARMING_REQUIRE", "ARMING_CHECK", "ARMING_ACCTHRESH", "ARMING_RUDDER",
         "ARMING_MIS_ITEMS", "ARMING_OPTIONS", "ARMING_MAGTHRESH", "ARMING_CRSDP_IGN",
+        # libraries/AP_RCMapper (RCMAP_), RC_Channel (RCn_, RC_), AP_Compass, AP_InertialSensor:
+        # only the names this project shares (these prefixes are not covered name by name).
+        "RCMAP_ROLL", "RCMAP_PITCH", "RCMAP_THROTTLE", "RCMAP_YAW", "RC_OVERRIDE_TIME",
+        *(f"RC{c}_{end}" for c in range(1, 17) for end in ("MIN", "TRIM", "MAX")),
+        "COMPASS_DEV_ID", "COMPASS_DEV_ID2", "COMPASS_DEV_ID3", "COMPASS_USE",
+        "COMPASS_OFS_X", "COMPASS_OFS_Y", "COMPASS_OFS_Z",
+        "INS_ACCOFFS_X", "INS_ACCOFFS_Y", "INS_ACCOFFS_Z",
     }
 )  # fmt: skip
 

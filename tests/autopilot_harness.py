@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -156,6 +158,9 @@ class Autopilot:
             "--gcs", gcs_url or f"udpout:{HOST}:{self.gcs_port}",
             "--log-dir", str(log_dir),
         ]  # fmt: skip
+        if "--state-dir" not in extra_args:
+            # Never the repository's state/: a test's parameters must not reach the next run.
+            args += ["--state-dir", str(log_dir / "state")]
         if lockstep:
             args.append("--lockstep")  # the test steps the frames, as a lockstep simulator does
         if config_text is not None:
@@ -380,11 +385,19 @@ def is_type(name: str, **fields: Any) -> Callable[[MAVLinkMessage], bool]:
     return match
 
 
-def run_cli(args: Sequence[str], timeout_s: float = 20.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "autopilot", *args],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=timeout_s,
-    )
+def run_cli(
+    args: Sequence[str], timeout_s: float = 20.0, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
+    """`python -m autopilot ARGS` from the repository; its state folder is a fresh temporary
+    one unless `--state-dir` or JETPILOT_STATE_DIR says otherwise."""
+    environment = dict(os.environ if env is None else env)
+    with tempfile.TemporaryDirectory(prefix="jetpilot-state-") as state:
+        environment.setdefault("JETPILOT_STATE_DIR", state)
+        return subprocess.run(
+            [sys.executable, "-m", "autopilot", *args],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            env=environment,
+        )

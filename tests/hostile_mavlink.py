@@ -256,6 +256,15 @@ VALID: dict[int, dict[str, Any]] = {
         "enabled_extensions": 0, "s": 0, "t": 0, "aux1": 0, "aux2": 0, "aux3": 0, "aux4": 0,
         "aux5": 0, "aux6": 0,
     },
+    mav.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE: {
+        "target_system": 1, "target_component": 1,
+        **{f"chan{c}_raw": 1500 for c in range(1, 9)},
+        **{f"chan{c}_raw": 0 for c in range(9, 19)},
+    },
+    mav.MAVLINK_MSG_ID_SETUP_SIGNING: {
+        "target_system": 1, "target_component": 1, "secret_key": [7] * 32,
+        "initial_timestamp": 1000,
+    },
     mav.MAVLINK_MSG_ID_TIMESYNC: {"tc1": 0, "ts1": 123456789},
     mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: {
         "target_system": 1, "target_component": 1, "req_stream_id": 0, "req_message_rate": 4,
@@ -283,6 +292,8 @@ VALID_COMMAND_PARAMS: dict[int, tuple[float, ...]] = {
     mav.MAV_CMD_SET_MESSAGE_INTERVAL: (30.0, 100_000.0, 0.0, 0.0),
     mav.MAV_CMD_REQUEST_MESSAGE: (148.0, 0.0, 0.0, 0.0),
     mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: (1.0, 0.0, 0.0, 0.0),
+    mav.MAV_CMD_PREFLIGHT_STORAGE: (2.0, 0.0, 0.0, 0.0),
+    mav.MAV_CMD_DO_SEND_BANNER: _P,
 }
 
 

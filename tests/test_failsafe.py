@@ -66,41 +66,57 @@ def test_gcs_loss_holds_once_and_clears_without_switching_back() -> None:
     rig = Rig()
     rig.fs.note_gcs_heartbeat(S)
     assert rig.tick(5 * S) == []  # 4 s < FS_GCS_TIMEOUT 5 s
-    msgs = rig.tick(6 * S + 100_000)
-    assert msgs == ["Failsafe: GCS lost for 5.1 s, AUTO -> HOLD"]
+    assert rig.tick(6 * S + 100_000) == []  # lost, for less than FS_TIMEOUT (1.5 s) yet
+    msgs = rig.tick(7 * S + 600_000)
+    assert msgs == ["Failsafe: GCS lost for 6.6 s, AUTO -> HOLD"]
     assert rig.machine.mode == HOLD
-    assert rig.tick(7 * S) == []  # said once
+    assert rig.tick(8 * S) == []  # said once
     rig.fs.note_gcs_heartbeat(8 * S)
     assert rig.tick(8 * S) == ["Failsafe cleared: GCS heartbeat back"]
     assert rig.machine.mode == HOLD and not rig.fs.active["gcs"]
 
 
+def lost(rig: Rig, first_s: float = 6.0) -> list[str]:
+    """The ground station silent since 0: the loss seen at `first_s`, then FS_TIMEOUT later."""
+    rig.fs.note_gcs_heartbeat(0)
+    assert rig.tick(round(first_s * S)) == []
+    return rig.tick(round((first_s + rig.params["FS_TIMEOUT"]) * S))
+
+
 def test_gcs_loss_rtl_and_continue_actions() -> None:
     rig = Rig(FS_ACTION=1)
-    rig.fs.note_gcs_heartbeat(0)
-    assert rig.tick(6 * S) == ["Failsafe: GCS lost for 6.0 s, AUTO -> RTL"]
+    assert lost(rig) == ["Failsafe: GCS lost for 7.5 s, AUTO -> RTL"]
     assert rig.machine.mode == RTL
     rig = Rig(FS_GCS_ENABLE=2)
-    rig.fs.note_gcs_heartbeat(0)
-    assert rig.tick(6 * S) == ["Failsafe: GCS lost for 6.0 s, continuing AUTO"]
+    assert lost(rig) == ["Failsafe: GCS lost for 7.5 s, continuing AUTO"]
     assert rig.machine.mode == AUTO
     rig = Rig(LOITER, FS_GCS_ENABLE=2)  # outside AUTO, FS_ACTION (2 Hold) acts
-    rig.fs.note_gcs_heartbeat(0)
-    assert rig.tick(6 * S) == ["Failsafe: GCS lost for 6.0 s, LOITER -> HOLD"]
+    assert lost(rig) == ["Failsafe: GCS lost for 7.5 s, LOITER -> HOLD"]
 
 
 def test_gcs_loss_with_action_nothing_or_the_failsafe_disabled() -> None:
     # ArduPilot Rover's numbers: FS_ACTION 0 is "Nothing", 2 is "Hold" (the default).
     rig = Rig(FS_ACTION=0)
-    rig.fs.note_gcs_heartbeat(0)
-    assert rig.tick(6 * S) == [
-        "Failsafe: GCS lost for 6.0 s, no action (FS_ACTION 0), staying in AUTO"
-    ]
+    assert lost(rig) == ["Failsafe: GCS lost for 7.5 s, no action (FS_ACTION 0), staying in AUTO"]
     assert rig.machine.mode == AUTO
     rig = Rig(FS_GCS_ENABLE=0)
     rig.fs.note_gcs_heartbeat(0)
     assert rig.tick(60 * S) == []
     assert rig.machine.mode == AUTO and not rig.fs.active["gcs"]
+
+
+def test_gcs_loss_waits_fs_timeout_and_spares_hold_and_rtl_as_rover_does() -> None:
+    rig = Rig(FS_ACTION=1, FS_TIMEOUT=4.0)
+    rig.fs.note_gcs_heartbeat(0)
+    assert rig.tick(6 * S) == [] and rig.tick(9 * S + 900_000) == []  # 3.9 s < FS_TIMEOUT
+    assert rig.tick(10 * S) == ["Failsafe: GCS lost for 10.0 s, AUTO -> RTL"]
+    rig = Rig(HOLD, FS_ACTION=1)  # FS_OPTIONS 0: no failsafe in HOLD (Rover's default)
+    assert lost(rig) == [] and rig.tick(60 * S) == []
+    assert rig.machine.mode == HOLD and not rig.fs.active["gcs"]
+    rig = Rig(HOLD, FS_ACTION=1, FS_OPTIONS=1)  # "Failsafe enabled in Hold mode"
+    assert lost(rig) == ["Failsafe: GCS lost for 7.5 s, HOLD -> RTL"]
+    rig = Rig(RTL, FS_ACTION=2)  # already going home: RTL is not interrupted
+    assert lost(rig) == [] and rig.machine.mode == RTL
 
 
 def test_gps_loss_is_reported_and_the_mission_dead_reckons() -> None:

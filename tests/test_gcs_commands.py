@@ -66,9 +66,16 @@ def test_do_set_mode_takes_the_custom_mode_from_param2() -> None:
     replies = wire.send(command_long(176, CUSTOM, GUIDED), 0.0)
     assert ack_of(replies, 176).result == mav.MAV_RESULT_ACCEPTED
     assert vehicle.snap.custom_mode == GUIDED
-    replies = wire.send(command_long(176, CUSTOM, 7.0), 0.0)
+    replies = wire.send(command_long(176, CUSTOM, 2.0), 0.0)
     assert ack_of(replies, 176).result == mav.MAV_RESULT_DENIED
     assert "not a Rover mode" in texts(replies)[0]
+    # Modes QGroundControl lists for Rover that this boat does not fly say so by name.
+    for mode, name in ((6.0, "FOLLOW"), (7.0, "SIMPLE")):
+        server, _ = make_server()  # each its own server: a reason is said once per server
+        replies = GcsWire(server).send(command_long(176, CUSTOM, mode), 0.0)
+        assert ack_of(replies, 176).result == mav.MAV_RESULT_DENIED
+        (text,) = texts(replies)
+        assert f"{name} (Rover mode {mode:g}) is not flown by this boat" in text
     assert ack_of(wire.send(command_long(176, 0.0, HOLD), 0.0), 176).result == 2
 
 

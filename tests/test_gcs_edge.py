@@ -19,6 +19,7 @@ from autopilot.gcs import AUTO, CHECKERS, HOLD
 from autopilot.mission_items import DO_JUMP, NAV_LOITER_TIME, NAV_WAYPOINT
 from autopilot.params import Params
 from drivers.mavlink import SIGNED_UNVERIFIED, Encoder, Parser
+from drivers.mavlink.signing import Signing
 
 pytestmark = pytest.mark.timeout(30)
 GLOBAL_REL_INT = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
@@ -382,8 +383,7 @@ def stranger_heartbeat() -> mav.MAVLink_heartbeat_message:
 
 def test_signed_packets_are_refused_until_signing_exists() -> None:
     encoder = Encoder(STRANGER, 1)
-    encoder.mav.signing.secret_key = bytes(32)
-    encoder.mav.signing.sign_outgoing = True
+    encoder.sign_with(Signing(bytes(range(32)), 1))
     signed = encoder.encode(command_long(400, 0.0))
     assert signed[2] & 0x01  # the signed flag: the CRC covers it, not the signature
     # The signed flag with a zero signature, as the probe sent it.

@@ -109,6 +109,9 @@ class FakeVehicle:
     def manual_control(self, x: float, y: float, z: float, r: float, buttons: int) -> None:
         self.calls.append(("manual_control", x, y, z, r, buttons))
 
+    def rc_override(self, channels: tuple[int | None, ...]) -> None:
+        self.calls.append(("rc_override", channels))
+
     def reboot(self) -> str | None:
         self.calls.append(("reboot",))
         return None

@@ -15,6 +15,8 @@ from drivers.mavlink import (
     Encoder,
     Parser,
 )
+from drivers.mavlink.codec import UNSIGNED
+from drivers.mavlink.signing import REPLAYED, Signing
 from drivers.samples import ActuatorCommand
 
 
@@ -92,23 +94,41 @@ def test_stream_parser_keeps_a_split_packet_for_the_next_read():
 def test_signed_links_sign_and_drop_unsigned_or_badly_signed_packets():
     key = bytes(range(32))
     enc = Encoder(1, 1)
-    enc.mav.signing.secret_key = key
-    enc.mav.signing.sign_outgoing = True
-    enc.mav.signing.timestamp = 1000
+    enc.sign_with(Signing(key, 1000))
     signed = hil.encode_actuators(enc, ActuatorCommand(1, 0.1, 0.0, 0.0))
-    assert signed[2] & 1 and len(signed) == len(signed.rstrip(b"")) and len(signed) > 13
-    parser = Parser()
-    parser.mav.signing.secret_key = key
+    assert signed[2] & 1 and len(signed) > 13
+    parser = Parser(signing=Signing(key), require_signed=True)
     assert len(parser.feed(signed)) == 1
     unsigned = hil.encode_actuators(Encoder(1, 1), ActuatorCommand(2, 0.1, 0.0, 0.0))
     forged = bytearray(hil.encode_actuators(enc, ActuatorCommand(3, 0.1, 0.0, 0.0)))
     forged[-1] ^= 1
     assert parser.feed(unsigned + bytes(forged)) == []
-    assert parser.stats.bad == {BAD_SIGNATURE: 2}
-    # pymavlink accepts what we sign
+    assert parser.stats.bad == {UNSIGNED: 1, BAD_SIGNATURE: 1}
+    assert parser.feed(signed) == []  # the same packet again: a replay
+    assert parser.stats.bad[REPLAYED] == 1
+    # pymavlink accepts what we sign, on both paths (fast and pymavlink's own packing)
     ref = dialect.MAVLink(None)
     ref.signing.secret_key = key
     assert ref.decode(bytearray(signed)).get_type() == "HIL_ACTUATOR_CONTROLS"
+    text = dialect.MAVLink_statustext_message(4, b"signed text", 0, 0)
+    assert ref.decode(bytearray(enc.encode(text))).text == "signed text"
+
+
+def test_what_pymavlink_signs_we_accept_and_heartbeats_pass_unsigned():
+    key = bytes(range(1, 33))
+    ref = dialect.MAVLink(None, 255, 190)
+    ref.signing.secret_key = key
+    ref.signing.sign_outgoing = True
+    ref.signing.timestamp = 5_000_000
+    ref.signing.link_id = 3
+    command = dialect.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    parser = Parser(signing=Signing(key, 5_000_000), require_signed=True)
+    assert [m.get_type() for m in parser.feed(command.pack(ref))] == ["COMMAND_LONG"]
+    plain = dialect.MAVLink(None, 255, 190)
+    beat = dialect.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(plain)
+    assert [m.get_type() for m in parser.feed(beat)] == ["HEARTBEAT"]
+    old = Signing(key, 5_000_000 + 61 * 100_000)  # our clock a minute past the stream's start
+    assert Parser(signing=old).feed(command.pack(ref)) == []
 
 
 def test_encode_of_every_message_object_is_byte_identical_to_pymavlink():

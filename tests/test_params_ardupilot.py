@@ -68,6 +68,21 @@ def test_the_table_cites_its_source_for_every_definition() -> None:
     assert all("Rover-4.6.3" in d.source or "AP_Arming" in d.source for d in DEFINITIONS.values())
 
 
+def test_read_only_facts_refuse_any_other_value() -> None:
+    params = Params()
+    assert params["FRAME_CLASS"] == 2  # a boat
+    assert "read-only" in (params.set("FRAME_CLASS", 1) or "")
+    assert "read-only" in (params.set("COMPASS_DEV_ID2", 5) or "")
+    assert params.set("COMPASS_USE", 1) is None
+
+
+def test_modes_are_rovers_numbers_and_a_mode_not_flown_here_is_refused() -> None:
+    params = Params()
+    assert params.set("MODE3", 10) is None  # Auto
+    reason = params.set("MODE3", 6)  # Follow: a Rover mode, not flown here
+    assert reason is not None and "not one of" in reason
+
+
 def test_fs_action_hold_holds_and_continuing_is_fs_gcs_enable_2() -> None:
     """Finding 10 of issue 8: FS_ACTION 2 meant "continue AUTO" here, "Hold" in ArduPilot."""
     values = Params().spec("FS_ACTION").values

@@ -13,13 +13,14 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from autopilot.gcs.identity import autopilot_version
+from autopilot.gcs.host_api import StorageApi
+from autopilot.gcs.identity import autopilot_version, banner
 from autopilot.gcs.inbound import ManualControl, PositionTarget
 from autopilot.gcs.inbound_commands import ARM_FORCE_CODES, Command, SetMode
 from autopilot.gcs.inbound_mission import GuidedTarget
 from autopilot.gcs.telemetry import Telemetry
 from autopilot.gcs.vehicle_api import VehicleApi, VehicleSnapshot
-from autopilot.gcs.wire import Reply
+from autopilot.gcs.wire import Reply, statustext
 from autopilot.mode_numbers import RTL
 
 __all__ = ["ARM_FORCE_CODES", "Command", "CommandHandler"]
@@ -31,9 +32,16 @@ Handler = Callable[["CommandHandler", int, Command, VehicleSnapshot, float], Rep
 class CommandHandler:
     """Runs commands against the vehicle; `link` is where the command came in."""
 
-    def __init__(self, vehicle: VehicleApi, telemetry: Telemetry, sysid: int) -> None:
+    def __init__(
+        self,
+        vehicle: VehicleApi,
+        telemetry: Telemetry,
+        sysid: int,
+        storage: StorageApi | None = None,
+    ) -> None:
         self._vehicle = vehicle
         self._telemetry = telemetry
+        self._storage = storage
         self.sysid = sysid  # follows SYSID_THISMAV (AUTOPILOT_VERSION's uid)
 
     def handle(self, link: int, cmd: Command, snapshot: VehicleSnapshot, now: float) -> Reply:
@@ -93,7 +101,43 @@ class CommandHandler:
             return self.ack(cmd, mav.MAV_RESULT_DENIED, "only an autopilot reboot (param1 1)")
         if s.armed:
             return self.ack(cmd, mav.MAV_RESULT_DENIED, "reboot refused: disarm first")
-        return self._outcome(cmd, self._vehicle.reboot())
+        reason = self._vehicle.reboot()
+        if reason is None and self._storage is not None:
+            changed = self._storage.after_reboot()
+            if changed:
+                reply = self.ack(cmd, mav.MAV_RESULT_ACCEPTED)
+                reply.reason = f"Rebooted: {len(changed)} parameter(s) back to their start values"
+                reply.severity = mav.MAV_SEVERITY_INFO
+                return reply
+        return self._outcome(cmd, reason)
+
+    def _storage_command(self, _link: int, cmd: Command, _s: VehicleSnapshot, _now: float) -> Reply:
+        """PREFLIGHT_STORAGE as ArduPilot answers it (GCS_Common.cpp): param1 2 or 3
+        (PARAM_RESET_FACTORY_DEFAULT, PARAM_RESET_ALL_DEFAULT) forgets the stored parameters
+        and says "All parameters reset, reboot board"; anything else is DENIED, since every
+        parameter set is stored at once and nothing else is kept to read back or write."""
+        if int(cmd.params[0]) not in (2, 3):
+            return self.ack(
+                cmd,
+                mav.MAV_RESULT_DENIED,
+                "PREFLIGHT_STORAGE: parameters are stored on every set; only a reset "
+                "(param1 2 or 3) is taken",
+            )
+        if self._storage is None:
+            return self.ack(cmd, mav.MAV_RESULT_DENIED, "PREFLIGHT_STORAGE: no state folder")
+        reason = self._storage.reset_params()
+        if reason is not None:
+            return self.ack(cmd, mav.MAV_RESULT_FAILED, reason)
+        reply = self.ack(cmd, mav.MAV_RESULT_ACCEPTED)
+        reply.reason = "All parameters reset, reboot board"
+        return reply
+
+    def _send_banner(self, _link: int, cmd: Command, _s: VehicleSnapshot, _now: float) -> Reply:
+        """MAV_CMD_DO_SEND_BANNER: the version banner (Mission Planner asks at connect)."""
+        reply = self.ack(cmd, mav.MAV_RESULT_ACCEPTED)
+        for line in banner():
+            reply.messages.extend(statustext(mav.MAV_SEVERITY_INFO, line, 0))
+        return reply
 
     def _mission_start(self, _link: int, cmd: Command, _s: VehicleSnapshot, _now: float) -> Reply:
         return self._outcome(cmd, self._vehicle.start_mission())
@@ -227,4 +271,6 @@ _HANDLERS: dict[int, Handler] = {
     mav.MAV_CMD_SET_MESSAGE_INTERVAL: CommandHandler._set_interval,
     mav.MAV_CMD_REQUEST_MESSAGE: CommandHandler._request_message,
     mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: CommandHandler._capabilities,
+    mav.MAV_CMD_PREFLIGHT_STORAGE: CommandHandler._storage_command,
+    mav.MAV_CMD_DO_SEND_BANNER: CommandHandler._send_banner,
 }

@@ -1,10 +1,24 @@
-"""Who the vehicle says it is: HEARTBEAT and AUTOPILOT_VERSION.
+"""Who the vehicle says it is: HEARTBEAT, AUTOPILOT_VERSION and the version banner.
 
 The vehicle presents itself as an ArduPilot Rover boat so that ground stations
 show and set its modes by Rover's custom-mode numbers.
+
+The version it reports is 4.6.3, release type "dev" (FIRMWARE_VERSION_TYPE_DEV):
+- QGroundControl reads ArduPilot's parameter descriptions for the version a
+  vehicle reports, supports ArduPilot 4.0 and up only, and warns "not running
+  latest stable firmware" on every connect when an *official* release is older
+  than the newest it knows (FirmwarePlugin::checkIfIsLatestStable: only type
+  OFFICIAL is compared). 4.6.3 is the Rover release whose parameter definitions
+  ours are held against (tests/ardupilot_rover_params.py), so the descriptions it
+  shows are the right ones; "dev" says truthfully that this is not that release
+  and keeps the warning away.
+- Our own version (the package's) is in the banner, the STATUSTEXT lines that
+  MAV_CMD_DO_SEND_BANNER answers with, which Mission Planner asks for at connect.
 """
 
 from __future__ import annotations
+
+from importlib import metadata
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -28,8 +42,32 @@ CAPABILITIES = (
     | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
 )
 
-# Version 0.1.0, release type "official" (0xFF) in the low byte, as ArduPilot packs it.
-FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0xFF
+# Rover 4.6.3's parameter definitions, release type "dev" in the low byte, as ArduPilot packs it.
+ROVER_VERSION = (4, 6, 3)
+FLIGHT_SW_VERSION = (
+    (ROVER_VERSION[0] << 24)
+    | (ROVER_VERSION[1] << 16)
+    | (ROVER_VERSION[2] << 8)
+    | mav.FIRMWARE_VERSION_TYPE_DEV
+)
+
+
+def jetpilot_version() -> str:
+    try:
+        return metadata.version("jetpilot")
+    except metadata.PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown"
+
+
+def banner() -> list[str]:
+    """The version banner, each line one STATUSTEXT (at most 50 characters): ArduPilot's
+    first line names the firmware and its version, its last the frame; ours says what
+    answers and which Rover version it reports."""
+    rover = ".".join(str(n) for n in ROVER_VERSION)
+    return [
+        f"jetpilot V{jetpilot_version()} (as Rover {rover} dev)"[:50],
+        "Frame: BOAT (twin waterjet)",
+    ]
 
 
 def base_mode(custom_mode: int, armed: bool) -> int:

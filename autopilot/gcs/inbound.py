@@ -46,6 +46,7 @@ IGNORE_YAW = 1 << 10
 class Heartbeat:
     src: Src
     mav_type: int
+    signed: bool = False  # whether its packet carried a signature the link checked
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +93,25 @@ class ManualControl:
 
 
 @dataclass(frozen=True, slots=True)
+class RcOverride:
+    """RC_CHANNELS_OVERRIDE: channels 1..8 as a pulse width, None (leave it) or 0 (release).
+
+    Channels 9..18 are checked too but not used here."""
+
+    src: Src
+    channels: tuple[int | None, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class SetupSigning:
+    """SETUP_SIGNING: a 32-byte key (all zeros with timestamp 0: signing off)."""
+
+    src: Src
+    secret_key: bytes
+    initial_timestamp: int
+
+
+@dataclass(frozen=True, slots=True)
 class Timesync:
     src: Src
     tc1: int
@@ -122,7 +142,7 @@ def check_heartbeat(msg: Any, _params: Params) -> Heartbeat:
     for field in ("autopilot", "base_mode", "system_status", "mavlink_version"):
         uint(msg, field, 8)
     uint(msg, "custom_mode", 32)
-    return Heartbeat(sender(msg), kind)
+    return Heartbeat(sender(msg), kind, getattr(msg, "_signed", False) is True)
 
 
 def check_param_request_list(msg: Any, _params: Params) -> ParamRequestList:
@@ -233,6 +253,48 @@ def check_manual_control(msg: Any, _params: Params) -> ManualControl:
     return ManualControl(sender(msg), target, x, y, z, r, buttons)
 
 
+RC_PWM_VALID = (800, 2200)  # ArduPilot's RC_MIN_LIMIT_PWM .. RC_MAX_LIMIT_PWM
+RC_IGNORE = 0xFFFF
+RC_RELEASE_HIGH = 0xFFFE  # channels 9..18: UINT16_MAX - 1 releases, 0 is "ignore"
+RC_LOW_CHANNELS = 8
+
+
+def check_rc_override(msg: Any, _params: Params) -> RcOverride:
+    _targets(msg)
+    lo, hi = RC_PWM_VALID
+    channels: list[int | None] = []
+    for channel in range(1, 19):
+        field = f"chan{channel}_raw"
+        value = uint(msg, field, 16)
+        if channel <= RC_LOW_CHANNELS:
+            if value == RC_IGNORE:
+                channels.append(None)
+                continue
+            if value == 0:
+                channels.append(0)  # released back to the radio
+                continue
+        elif value in (0, RC_IGNORE, RC_RELEASE_HIGH):
+            continue
+        if not lo <= value <= hi:
+            sentinels = "0 releases, 65535 ignores" if channel <= RC_LOW_CHANNELS else (
+                "0 and 65535 ignore, 65534 releases"
+            )
+            raise Bad(field, "range", f"{field} {value} outside {lo}..{hi} ({sentinels})")
+        if channel <= RC_LOW_CHANNELS:
+            channels.append(value)
+    return RcOverride(sender(msg), tuple(channels))
+
+
+SIGNING_KEY_LEN = 32
+
+
+def check_setup_signing(msg: Any, _params: Params) -> SetupSigning:
+    _targets(msg)
+    key = payload(msg, "secret_key", SIGNING_KEY_LEN)
+    timestamp = uint(msg, "initial_timestamp", 64)
+    return SetupSigning(sender(msg), key, timestamp)
+
+
 def check_timesync(msg: Any, _params: Params) -> Timesync:
     return Timesync(sender(msg), sint(msg, "tc1", 64), sint(msg, "ts1", 64))
 
@@ -274,6 +336,8 @@ CHECKERS: dict[int, Checker] = {
     mav.MAVLINK_MSG_ID_SET_MODE: commands.check_set_mode,
     mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: check_position_target,
     mav.MAVLINK_MSG_ID_MANUAL_CONTROL: check_manual_control,
+    mav.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE: check_rc_override,
+    mav.MAVLINK_MSG_ID_SETUP_SIGNING: check_setup_signing,
     mav.MAVLINK_MSG_ID_TIMESYNC: check_timesync,
     mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: check_request_data_stream,
     mav.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: check_ftp,

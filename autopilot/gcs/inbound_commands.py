@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from autopilot.gcs.fields import Bad, one_of, real, sint, uint, whole
 from autopilot.gcs.wire import sender
 from autopilot.mission_items import GLOBAL_FRAMES, MAX_SEQ, MAX_SPEED_MPS
-from autopilot.mode_numbers import MODE_NAMES
+from autopilot.mode_numbers import MODE_NAMES, NOT_FLOWN, refusal_of_mode
 
 _DEG_E7 = 1e7
 INT32_MAX = 2**31 - 1
@@ -32,6 +32,7 @@ READ_ONLY_COMMANDS = frozenset(
         mav.MAV_CMD_GET_MESSAGE_INTERVAL,
         mav.MAV_CMD_REQUEST_MESSAGE,
         mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+        mav.MAV_CMD_DO_SEND_BANNER,
     }
 )
 
@@ -84,7 +85,7 @@ def custom_mode_flag(value: float, field: str) -> None:
 def rover_mode(value: float, field: str) -> None:
     mode = real(value, field)
     if mode not in MODE_NAMES:
-        raise Bad(field, "value", f"mode {mode:g} is not a Rover mode")
+        raise Bad(field, "not_flown" if mode in NOT_FLOWN else "value", refusal_of_mode(mode))
 
 
 def change_speed(value: float, field: str) -> None:
@@ -137,6 +138,10 @@ RULES: dict[int, CommandRule] = {
     ),
     mav.MAV_CMD_REQUEST_MESSAGE: CommandRule((whole_in(0, MSG_ID_MAX), unused, unused, unused)),
     mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: CommandRule(),
+    # param1 the parameter storage action (ArduPilot takes only 2 and 3, a reset); param2
+    # (the mission's) and the rest are not read.
+    mav.MAV_CMD_PREFLIGHT_STORAGE: CommandRule((whole_in(0, 255), unused, unused, unused)),
+    mav.MAV_CMD_DO_SEND_BANNER: CommandRule(),
 }
 
 
@@ -224,5 +229,6 @@ def check_set_mode(msg: Any, _ctx: Any) -> SetMode:
         raise Bad("base_mode", "value", "only custom (Rover) modes")
     custom_mode = uint(msg, "custom_mode", 32)
     if custom_mode not in MODE_NAMES:
-        raise Bad("custom_mode", "value", f"mode {custom_mode} is not a Rover mode")
+        kind = "not_flown" if custom_mode in NOT_FLOWN else "value"
+        raise Bad("custom_mode", kind, refusal_of_mode(custom_mode))
     return SetMode(sender(msg), custom_mode)

@@ -140,6 +140,10 @@ class MissionProtocol:
     def uploading(self) -> bool:
         return self._upload is not None
 
+    def restore(self, items: list[MissionItem]) -> None:
+        """A mission checked elsewhere (the state folder's), without telling `on_mission`."""
+        self._items = list(items)
+
     # Upload.
 
     def on_count(self, link: int, msg: MissionCount, now: float, running: bool) -> Reply:

@@ -19,9 +19,15 @@ with the MAV_MISSION error of the field, the PARAM_VALUE still stored), is
 counted in `refusals` by message and reason, and is explained by a STATUSTEXT
 and a log line (`take_notes`) the first time that reason is seen.
 
-Only SYSID_MYGCS's heartbeats (and its MANUAL_CONTROL) keep the ground-station
-failsafe quiet, as in ArduPilot; the server tells the vehicle
-(`VehicleApi.note_gcs_heartbeat`).
+Only SYSID_MYGCS's heartbeats (and its MANUAL_CONTROL and RC_CHANNELS_OVERRIDE)
+keep the ground-station failsafe quiet, as in ArduPilot; the server tells the
+vehicle (`VehicleApi.note_gcs_heartbeat`). On a link that requires signing an
+unsigned heartbeat (which the codec lets through, so a station that cannot sign
+is still seen) does not count.
+
+Storage and signing are the host's (`host_api.py`): PREFLIGHT_STORAGE's reset,
+the parameters after a reboot, every accepted mission, and SETUP_SIGNING go
+there.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from autopilot.gcs import ftp
 from autopilot.gcs.commands import CommandHandler, set_mode_command
 from autopilot.gcs.fields import Refusal
+from autopilot.gcs.host_api import SigningApi, StorageApi
 from autopilot.gcs.identity import heartbeat
 from autopilot.gcs.inbound import (
     CHECKERS,
@@ -46,6 +53,8 @@ from autopilot.gcs.inbound import (
     ParamRequestRead,
     ParamSet,
     PositionTarget,
+    RcOverride,
+    SetupSigning,
     Timesync,
     check,
 )
@@ -114,14 +123,18 @@ class GcsServer:
         mission_timeout_s: float = 1.0,
         mission_retries: int = 5,
         telemetry_period_s: float = TELEMETRY_PERIOD_S,
+        storage: StorageApi | None = None,
+        signing: SigningApi | None = None,
     ) -> None:
         self.sysid = int(params["SYSID_THISMAV"]) if sysid is None else sysid
         self._vehicle = vehicle
         self._params_table = params
+        self._storage = storage
+        self._signing = signing
         self._telemetry = Telemetry(fastest_s=telemetry_period_s)
         self._params = ParamsProtocol(params)
-        self._mission = MissionProtocol(vehicle.set_mission, mission_timeout_s, mission_retries)
-        self._commands = CommandHandler(vehicle, self._telemetry, self.sysid)
+        self._mission = MissionProtocol(self._mission_accepted, mission_timeout_s, mission_retries)
+        self._commands = CommandHandler(vehicle, self._telemetry, self.sysid, storage)
         self._peers: dict[int, set[tuple[int, int]]] = {}
         self._gcs_heartbeat: dict[int, float] = {}
         self._broadcast: list[Message] = []
@@ -168,6 +181,10 @@ class GcsServer:
             mav.MAVLINK_MSG_ID_MANUAL_CONTROL: Route(
                 self._manual_control, _always, _no_answer, mygcs_only=True
             ),
+            mav.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE: Route(
+                self._rc_override, _always, _no_answer, mygcs_only=True
+            ),
+            mav.MAVLINK_MSG_ID_SETUP_SIGNING: Route(self._setup_signing, _always, _no_answer),
             mav.MAVLINK_MSG_ID_TIMESYNC: Route(self._timesync, _never, _no_answer),
             mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: Route(
                 self._request_data_stream, _always, _no_answer
@@ -203,6 +220,16 @@ class GcsServer:
     @property
     def mission(self) -> list[MissionItem]:
         return self._mission.items
+
+    def restore_mission(self, items: list[MissionItem]) -> None:
+        """The mission kept from the last run, as if just uploaded (not stored again)."""
+        self._mission.restore(items)
+        self._vehicle.set_mission(list(items))
+
+    def _mission_accepted(self, items: list[MissionItem]) -> None:
+        self._vehicle.set_mission(items)
+        if self._storage is not None:
+            self._storage.mission_stored(list(items))
 
     @property
     def refusals(self) -> dict[str, dict[str, int]]:
@@ -315,9 +342,13 @@ class GcsServer:
 
     def _heartbeat(self, link: int, beat: Heartbeat, now: float) -> Reply:
         # ArduPilot's rule: a heartbeat of SYSID_MYGCS, whatever its MAV_TYPE, keeps the
-        # ground-station failsafe quiet; anybody else's does not.
-        if beat.src[0] == int(self._params_table["SYSID_MYGCS"]):
-            self._gcs_seen(link, now)
+        # ground-station failsafe quiet; anybody else's does not. On a link that requires
+        # signing, only a signed one: anyone can send an unsigned heartbeat claiming 255.
+        if beat.src[0] != int(self._params_table["SYSID_MYGCS"]):
+            return Reply()
+        if not beat.signed and self._signing is not None and self._signing.requires_signing(link):
+            return Reply()
+        self._gcs_seen(link, now)
         return Reply()
 
     def _gcs_seen(self, link: int, now: float) -> None:
@@ -381,6 +412,21 @@ class GcsServer:
         # As ArduPilot: the ground station's stick counts as its heartbeat.
         self._gcs_seen(link, now)
         return Reply()
+
+    def _rc_override(self, link: int, override: RcOverride, now: float) -> Reply:
+        self._vehicle.rc_override(override.channels)
+        # As ArduPilot: the ground station's override counts as its heartbeat.
+        self._gcs_seen(link, now)
+        return Reply()
+
+    def _setup_signing(self, link: int, setup: SetupSigning, _now: float) -> Reply:
+        if self._signing is None:
+            reason: str | None = "SETUP_SIGNING refused: this autopilot runs without signing"
+        else:
+            reason = self._signing.setup(link, setup.secret_key, setup.initial_timestamp)
+        if reason is None:
+            return Reply()
+        return Reply(self._refused(Refusal("SETUP_SIGNING", "link", reason)))
 
     def _timesync(self, _link: int, sync: Timesync, now: float) -> Reply:
         if sync.tc1 != 0:

@@ -133,6 +133,11 @@ class VehicleApi(Protocol):
         """MANUAL_CONTROL axes scaled to -1..1 (z 0..1); an unused axis comes as 0."""
         ...
 
+    def rc_override(self, channels: tuple[int | None, ...]) -> None:
+        """RC_CHANNELS_OVERRIDE's channels 1..8: a pulse width in 800..2200, None (leave the
+        channel as it is) or 0 (release it)."""
+        ...
+
     def reboot(self) -> str | None:
         """Asked only when disarmed; the vehicle decides what a reboot means."""
         ...

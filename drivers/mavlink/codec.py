@@ -1,7 +1,9 @@
 """MAVLink 2 framing: an encoder that packs and a parser that never raises on bad input.
 
 Both sit on one pymavlink `MAVLink(file=None)` object each, which holds the
-sequence counter and the signing state; nothing here touches `mavutil`.
+sequence counter; nothing here touches `mavutil`. Signing (drivers/mavlink/
+signing.py) is a `Signing` object an encoder and the parsers of a link share:
+the encoder signs with it, the parsers check with it.
 
 The parser works on datagrams by default: whatever is left after the last
 complete packet of a datagram is counted as truncated and dropped, because a UDP
@@ -11,7 +13,6 @@ tail is kept for the next call.
 
 from __future__ import annotations
 
-import hashlib
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -20,6 +21,13 @@ from typing import Any
 from fastcrc import crc16
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
+from drivers.mavlink.signing import (
+    BAD_SIGNATURE,
+    REPLAYED,
+    SIGNATURE_LEN,
+    TOO_MANY_STREAMS,
+    Signing,
+)
 from drivers.mavlink.specs import SPECS, MAVLinkMessage, MessageSpec
 
 MAGIC_V2 = 0xFD
@@ -27,7 +35,7 @@ MAGIC_V1 = 0xFE
 HEADER_V2 = struct.Struct("<BBBBBBBHB")
 _HEADER_LEN = 10
 _CRC = struct.Struct("<H")
-_SIGNATURE_LEN = 13
+_SIGNATURE_LEN = SIGNATURE_LEN
 _IFLAG_SIGNED = 0x01
 _crc = crc16.mcrf4xx
 _unpack_header = HEADER_V2.unpack_from
@@ -42,10 +50,22 @@ BAD_CRC = "crc"
 UNKNOWN_ID = "unknown_id"
 TRUNCATED = "truncated"
 BAD_FLAGS = "incompat_flags"
-BAD_SIGNATURE = "signature"
 # A packet with the signed flag on a link that holds no key: nothing can verify it, and a
-# zero or forged signature must not pass as "signed" (MAVLink signing, issue 12, adds keys).
+# zero or forged signature must not pass as "signed".
 SIGNED_UNVERIFIED = "signed_without_key"
+UNSIGNED = "unsigned"  # an unsigned packet on a link that requires signing
+# What a link that requires signing still takes unsigned: ArduPilot's accept list
+# (RADIO_STATUS and RADIO, which a telemetry radio injects and cannot sign) and HEARTBEAT,
+# so a station that cannot sign is still seen (the ground-station layer does not count an
+# unsigned heartbeat on such a link for its failsafe).
+UNSIGNED_ALLOWED = frozenset(
+    {
+        dialect.MAVLINK_MSG_ID_HEARTBEAT,
+        dialect.MAVLINK_MSG_ID_RADIO_STATUS,
+        dialect.MAVLINK_MSG_ID_RADIO,
+    }
+)
+SIGNING_REFUSALS = (UNSIGNED, BAD_SIGNATURE, REPLAYED, TOO_MANY_STREAMS)
 MAVLINK1 = "mavlink1"  # a MAVLink 1 packet: this project speaks MAVLink 2 only
 
 
@@ -86,6 +106,13 @@ class Encoder:
             raise ValueError(f"sysid {sysid} / compid {compid} out of range")
         self.mav = dialect.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.packets = 0
+        self.signing: Signing | None = None  # set: every packet is signed with it
+        self.link_id = 0  # the signature's link id (the link's number)
+
+    def sign_with(self, signing: Signing | None, link_id: int = 0) -> None:
+        """Sign every packet from now on (None: stop signing)."""
+        self.signing = signing if signing is not None and signing.enabled else None
+        self.link_id = link_id & 0xFF
 
     @property
     def sysid(self) -> int:
@@ -112,12 +139,23 @@ class Encoder:
         the fast path: the same bytes as pymavlink's `msg.pack` at a fraction of its cost.
         """
         spec = _SPECS_BY_CLASS.get(type(msg))
-        if spec is not None and spec.simple and not self.mav.signing.sign_outgoing:
+        if spec is not None and spec.simple:
             return self.pack(spec, spec.wire_values(msg))
         buf: bytes = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) & 0xFF
         self.packets += 1
+        if self.signing is not None:
+            buf = self._signed(buf, msg.crc_extra)
         return buf
+
+    def _signed(self, packet: bytes, crc_extra: int) -> bytes:
+        """pymavlink's unsigned packet with the signed flag set, its CRC redone, signed."""
+        assert self.signing is not None
+        body = bytearray(packet[1:-2])
+        body[1] |= _IFLAG_SIGNED
+        crc = _crc(bytes(body) + bytes((crc_extra,)))
+        signed = packet[:1] + bytes(body) + _CRC.pack(crc)
+        return signed + self.signing.sign(self.link_id, signed)
 
     def pack(self, spec: MessageSpec, values: Sequence[Any]) -> bytes:
         """The fast path: `values` in wire order with arrays flattened (see MessageSpec)."""
@@ -125,8 +163,8 @@ class Encoder:
         # MAVLink 2 drops trailing zero bytes of the payload (at least one byte stays).
         end = len(payload.rstrip(b"\x00")) or 1
         mav = self.mav
-        signing = mav.signing
-        flags = _IFLAG_SIGNED if signing.sign_outgoing else 0
+        signing = self.signing
+        flags = _IFLAG_SIGNED if signing is not None else 0
         seq = mav.seq
         mav.seq = (seq + 1) & 0xFF
         self.packets += 1
@@ -138,16 +176,9 @@ class Encoder:
         body = header[1:] + payload[:end]
         crc = _crc(body + bytes((spec.crc_extra,)))
         packet = header[:1] + body + _CRC.pack(crc)
-        if flags:
-            packet += _signature(signing, packet)
+        if signing is not None:
+            packet += signing.sign(self.link_id, packet)
         return packet
-
-
-def _signature(signing: Any, packet: bytes) -> bytes:
-    block = struct.pack("<BQ", signing.link_id, signing.timestamp)[:7]
-    digest = hashlib.sha256(signing.secret_key + packet + block).digest()[:6]
-    signing.timestamp += 1
-    return block + digest
 
 
 class Parser:
@@ -157,18 +188,36 @@ class Parser:
     pymavlink's own decoder sets them); `feed_raw` stops before building the
     object, for hot paths that unpack the payload themselves.
 
-    Signatures are judged in one place, here: with a key (`mav.signing.secret_key`)
-    a packet must carry a valid signature; without one, a packet that claims to be
-    signed is refused (SIGNED_UNVERIFIED), because its signature cannot be checked.
-    `unverified_signed=True` keeps them, for reading logs recorded elsewhere.
+    Signatures are judged in one place, here. With a key (`signing`) a signed
+    packet must carry a valid signature that is not a replay (BAD_SIGNATURE,
+    REPLAYED); with `require_signed` as well, an unsigned packet is refused
+    (UNSIGNED) unless its message is in UNSIGNED_ALLOWED. Without a key, a packet
+    that claims to be signed is refused (SIGNED_UNVERIFIED), because its signature
+    cannot be checked; `unverified_signed=True` keeps them, for reading logs
+    recorded elsewhere.
     """
 
-    def __init__(self, *, stream: bool = False, unverified_signed: bool = False) -> None:
-        self.mav = dialect.MAVLink(None)  # holds the signing state when a link signs
+    def __init__(
+        self,
+        *,
+        stream: bool = False,
+        unverified_signed: bool = False,
+        signing: Signing | None = None,
+        require_signed: bool = False,
+    ) -> None:
         self.stats = ParseStats()
         self._stream = stream
         self._unverified_signed = unverified_signed
         self._tail = b""
+        self.signing: Signing | None = None
+        self.require_signed = False
+        self.use_signing(signing, require_signed)
+
+    def use_signing(self, signing: Signing | None, require_signed: bool = False) -> None:
+        """Check signatures with `signing` from now on (None: no key); `require_signed`
+        refuses unsigned packets while a key is set."""
+        self.signing = signing if signing is not None and signing.enabled else None
+        self.require_signed = require_signed and self.signing is not None
 
     def feed(self, data: bytes) -> list[MAVLinkMessage]:
         out: list[MAVLinkMessage] = []
@@ -190,7 +239,8 @@ class Parser:
         unpack_header = _unpack_header
         unpack_crc = _unpack_crc
         extra_bytes = _CRC_EXTRA_BYTES
-        checks_signature = self.mav.signing.secret_key is not None
+        signing = self.signing
+        require_signed = self.require_signed
         n = len(data)
         i = 0
         while i < n:
@@ -230,13 +280,21 @@ class Parser:
                 i = end
                 continue
             buf = data[i:end]
-            if checks_signature:
-                if not self._signature_ok(buf):
-                    stats.count(BAD_SIGNATURE, f"bad or missing signature on a {spec.name} packet")
+            if signed:
+                if signing is not None:
+                    refused = signing.check(buf, sysid, compid)
+                    if refused is not None:
+                        stats.count(refused, _signing_reason(refused, spec.name, sysid))
+                        i = end
+                        continue
+                elif not self._unverified_signed:
+                    text = f"a signed {spec.name} packet, no key to check it"
+                    stats.count(SIGNED_UNVERIFIED, text)
                     i = end
                     continue
-            elif signed and not self._unverified_signed:
-                stats.count(SIGNED_UNVERIFIED, f"a signed {spec.name} packet, no key to check it")
+            elif require_signed and msgid not in UNSIGNED_ALLOWED:
+                text = f"an unsigned {spec.name} from system {sysid} (signing required)"
+                stats.count(UNSIGNED, text)
                 i = end
                 continue
             payload = data[i + _HEADER_LEN : crc_end]
@@ -257,13 +315,13 @@ class Parser:
             self.stats.count(TRUNCATED, f"a packet cut short after {len(data) - i} byte(s)")
         return len(data)
 
-    def _signature_ok(self, buf: bytes) -> bool:
-        # pymavlink's decoder keeps the per-stream timestamps that stop replays.
-        try:
-            self.mav.decode(bytearray(buf))
-        except dialect.MAVError:
-            return False
-        return True
+
+def _signing_reason(kind: str, name: str, sysid: int) -> str:
+    if kind == BAD_SIGNATURE:
+        return f"a {name} from system {sysid} with a bad signature (another key?)"
+    if kind == REPLAYED:
+        return f"a replayed {name} from system {sysid} (its timestamp is old)"
+    return f"a signed {name} from system {sysid}: too many signing streams"
 
 
 def to_message(raw: RawPacket) -> MAVLinkMessage:
