@@ -131,10 +131,12 @@ class Autopilot:
         lockstep: bool = True,
         gcs_url: str | None = None,
         python_code: str | None = None,
+        env: dict[str, str] | None = None,
     ) -> None:
         """`lockstep` False runs the autopilot as against a real-time simulator; `gcs_url`
         replaces the UDP ground station (the test then talks to that link itself);
-        `python_code` runs instead of `-m autopilot` (to inject a fault into a real process)."""
+        `python_code` runs instead of `-m autopilot` (to inject a fault into a real process);
+        `env` adds to the environment (JETPILOT_* variables)."""
         self.log_dir = log_dir
         self.sim_port = free_udp_port()
         self.gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -158,7 +160,7 @@ class Autopilot:
             "--gcs", gcs_url or f"udpout:{HOST}:{self.gcs_port}",
             "--log-dir", str(log_dir),
         ]  # fmt: skip
-        if "--state-dir" not in extra_args:
+        if "--state-dir" not in extra_args and "JETPILOT_STATE_DIR" not in (env or {}):
             # Never the repository's state/: a test's parameters must not reach the next run.
             args += ["--state-dir", str(log_dir / "state")]
         if lockstep:
@@ -174,6 +176,7 @@ class Autopilot:
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
+            env={**os.environ, **(env or {})},
         )
         self.stderr = ""
 

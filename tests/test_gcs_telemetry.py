@@ -222,13 +222,20 @@ def test_position_attitude_and_hud_values() -> None:
     assert att.yaw == pytest.approx(-1.5707963)
 
 
-def test_home_position_is_not_streamed_until_home_is_set() -> None:
+def test_home_position_and_battery_status_stream_before_home_is_set() -> None:
+    """QGroundControl re-sends its stream rates after 10 s without either (issue 12)."""
     server, vehicle = make_server()
     vehicle.update(home_lat_deg=None, home_lon_deg=None)
     wire = GcsWire(server)
-    assert run(wire, 0.0, 3.0)["HOME_POSITION"] == 0
+    seen = []
+    for step in range(300):  # 9 s at the 30 ms tick
+        seen += wire.tick(step * 0.03)
+    homes = of_type(seen, "HOME_POSITION")
+    assert len(homes) >= 8 and len(of_type(seen, "BATTERY_STATUS")) >= 8
+    assert all((h.latitude, h.longitude) == (2**31 - 1, 2**31 - 1) for h in homes)  # unknown
     vehicle.update(home_lat_deg=38.0, home_lon_deg=23.0)
-    assert run(wire, 3.0, 3.0)["HOME_POSITION"] == 3
+    (home, *_) = of_type(wire.tick(9.0) + wire.tick(10.0), "HOME_POSITION")
+    assert (home.latitude, home.longitude) == (380000000, 230000000)
 
 
 def test_seconds_since_gcs_heartbeat() -> None:

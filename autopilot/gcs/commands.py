@@ -194,6 +194,9 @@ class CommandHandler:
     def _send_message(self, cmd: Command, msg_id: int, s: VehicleSnapshot) -> Reply:
         if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             message: mav.MAVLink_message | None = autopilot_version(self.sysid)
+        elif msg_id == mav.MAVLINK_MSG_ID_HOME_POSITION and not s.home_set:
+            # As ArduPilot answers a request before home is set (the stream says "unknown").
+            return self.ack(cmd, mav.MAV_RESULT_FAILED, "home position: not set yet")
         elif msg_id in _KNOWN_STREAMED:
             message = self._telemetry.build(msg_id, s)
             if message is None:

@@ -192,13 +192,18 @@ def battery_status(s: VehicleSnapshot, _boot_ms: int) -> mav.MAVLink_battery_sta
     )
 
 
+# HOME_POSITION before home is set: QGroundControl re-sends its stream-rate requests when it
+# hears none for 10 s (APMFirmwarePlugin::adjustIncomingMavlinkMessage), so it streams from
+# the start, with an unknown position (INT32_MAX: 214.7 deg, no valid coordinate to draw).
+HOME_UNKNOWN_E7 = 2**31 - 1
+
+
 def home_position(s: VehicleSnapshot, boot_ms: int) -> mav.MAVLink_home_position_message | None:
-    if s.home_lat_deg is None or s.home_lon_deg is None:
-        return None
+    home_set = s.home_lat_deg is not None and s.home_lon_deg is not None
     return mav.MAVLink_home_position_message(
-        latitude=_deg_e7(s.home_lat_deg),
-        longitude=_deg_e7(s.home_lon_deg),
-        altitude=_clamp_int(s.home_alt_m * 1000.0, -(2**31), 2**31 - 1, 0),
+        latitude=_deg_e7(s.home_lat_deg) if s.home_lat_deg is not None else HOME_UNKNOWN_E7,
+        longitude=_deg_e7(s.home_lon_deg) if s.home_lon_deg is not None else HOME_UNKNOWN_E7,
+        altitude=_clamp_int(s.home_alt_m * 1000.0, -(2**31), 2**31 - 1, 0) if home_set else 0,
         x=0.0,
         y=0.0,
         z=0.0,
