@@ -5,6 +5,11 @@ time (or `--speedup X`) sending HIL frames to `python -m autopilot`, whose
 ground-station link is `udpout:127.0.0.1:14550` by default, where
 QGroundControl and MAVProxy listen. Runs until Ctrl-C (or SIGTERM), then stops
 both and says how they ended.
+
+The simulator starts once the autopilot listens on the HIL port: in real time the
+simulator sends whether or not anyone hears, and at a speed-up the first frame
+the autopilot would hear could be seconds of simulated time in, which its clock
+refuses as a jump (see the lead's note in the issue-12 report).
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -21,6 +27,31 @@ from sitl.launch import Process
 PROG = "python -m sitl.run"
 DEFAULT_SIM_PORT = 14560
 POLL_S = 0.5
+LISTEN_TIMEOUT_S = 15.0  # the autopilot's start (imports, config) before its HIL port is bound
+PROC_NET_UDP = Path("/proc/net/udp")
+
+
+def udp_port_bound(port: int) -> bool | None:
+    """Whether a UDP socket is bound to `port` (Linux's table); None where it cannot be told."""
+    try:
+        lines = PROC_NET_UDP.read_text().splitlines()[1:]
+    except OSError:
+        return None
+    suffix = f":{port:04X}"
+    return any(line.split()[1].endswith(suffix) for line in lines if len(line.split()) > 1)
+
+
+def wait_until_listening(port: int, process: Process, timeout_s: float = LISTEN_TIMEOUT_S) -> None:
+    """Until the autopilot has bound its HIL port (or exited, or the deadline passed)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and process.returncode is None:
+        bound = udp_port_bound(port)
+        if bound is None:
+            time.sleep(2.0)  # no table to read: give the autopilot a fixed head start
+            return
+        if bound:
+            return
+        time.sleep(0.05)
 
 
 def build_parser() -> ArgumentParser:
@@ -98,6 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     autopilot = Process("autopilot", autopilot_args)
+    wait_until_listening(args.sim_port, autopilot)
     sim = Process("sitl", sim_args)
     gcs = ", ".join(args.gcs or ["udpout:127.0.0.1:14550"])
     print(

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -36,6 +37,10 @@ class Client:
     """A pymavlink ground station on the autopilot's listening link."""
 
     def __init__(self, port: int, sysid: int) -> None:
+        # MAVLink 2 from the first packet (mavutil switches only after hearing one, and then
+        # for the whole process, through this same variable).
+        os.environ["MAVLINK20"] = "1"
+        mavutil.set_dialect("ardupilotmega")
         self.conn: Any = mavutil.mavlink_connection(
             f"udpout:127.0.0.1:{port}",
             source_system=sysid,
