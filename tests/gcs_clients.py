@@ -89,7 +89,8 @@ class Boat:
         )  # fmt: skip
 
     def output(self) -> str:
-        self.autopilot_out.flush()
+        if not self.autopilot_out.closed:
+            self.autopilot_out.flush()
         return (self.work / "autopilot.out").read_text()
 
     def tlogs(self) -> list[Path]:
