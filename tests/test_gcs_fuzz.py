@@ -1,9 +1,10 @@
-"""A fuzz of the ground-station link of the real `python -m autopilot` process (issue 8).
+"""A fuzz of the ground-station link of the real `python -m autopilot` process (issues 8, 12).
 
 100,000 hostile chunks from a seeded generator, packed 1 to 7 to a datagram (about
 25,000 datagrams: the receiver pays per datagram, the chunks are what is parsed and
 judged), while a ground station (SYSID_MYGCS 255,
-SYSID_ENFORCE 1) is connected and the vehicle is armed with a mission: random
+SYSID_ENFORCE 1) is connected and the vehicle is armed with a mission, and a real
+client, MAVProxy, is connected on a second link and stays connected: random
 bytes, valid frames mutated, truncated frames, oversized datagrams, MAVLink 1,
 and valid frames with hostile values in every field (tests/hostile_mavlink.py),
 from strangers (any message) and from the ground station itself (reads, and
@@ -14,8 +15,9 @@ Asserted: the process lives and answers every frame (no tick skipped, the wall
 latency of the worst frame printed), heartbeats keep coming every second of
 vehicle time, a PARAM_REQUEST_READ is answered at the end, and nothing wrong
 was accepted: every parameter, the mode, arming, home and the mission are as
-before; then a valid write of the ground station is still obeyed. The counts
-are printed (`pytest -s`). Cost: about 10 s.
+before; then a valid write of the ground station is still obeyed, and MAVProxy,
+which never lost its link, shows it. The counts are printed (`pytest -s`). Cost:
+about 16 s (MAVProxy's start and parameter download included).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from __future__ import annotations
 import itertools
 import math
 import random
+import re
 import struct
 import time
 from collections import Counter
@@ -30,7 +33,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from autopilot_harness import Autopilot, is_type
+from autopilot_harness import Autopilot, free_udp_port, is_type
+from gcs_clients import MavProxy
 from hostile_mavlink import VALID, random_message, sweep, valid_fields
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -266,13 +270,29 @@ def prepare(ap: Autopilot) -> None:
     assert ack is not None and ack.result == 0, ap.texts_since(0)
 
 
+def stepping_until(ap: Autopilot, client: MavProxy, pattern: str, since: int) -> None:
+    """Step the lockstep simulator (the vehicle's heartbeats and answers follow its time)
+    until the client prints `pattern`, with a deadline."""
+    deadline = time.monotonic() + 20.0
+    while re.search(pattern, client.text(since)) is None:
+        assert time.monotonic() < deadline, f"MAVProxy never printed /{pattern}/:\n{client.text()}"
+        ap.run(5)
+
+
 def test_100000_hostile_chunks_on_the_ground_station_link(tmp_path: Path) -> None:
     rng = random.Random(SEED)
     strangers, own = corpus(rng)
     fuzzer = Fuzzer(rng, strangers, own)
-    args = ["--param", "SYSID_ENFORCE=1"]
-    with Autopilot(tmp_path, extra_args=args, config_text="[links]\nsim_spin_us = 0\n") as ap:
+    client_port = free_udp_port()
+    args = ["--param", "SYSID_ENFORCE=1", "--gcs", f"udpout:127.0.0.1:{client_port}"]
+    config = "[links]\nsim_spin_us = 0\n"
+    with (
+        Autopilot(tmp_path, extra_args=args, config_text=config) as ap,
+        MavProxy(f"udpin:127.0.0.1:{client_port}", tmp_path, modules="param,link") as client,
+    ):
         prepare(ap)
+        stepping_until(ap, client, r"Detected vehicle", 0)
+        stepping_until(ap, client, r"Received \d+ parameters", client.send("param fetch"))
         before = observed(ap)
         assert before["mode"][0] & mav.MAV_MODE_FLAG_SAFETY_ARMED
         beats: list[int] = []  # the vehicle time at which each heartbeat was read
@@ -311,6 +331,9 @@ def test_100000_hostile_chunks_on_the_ground_station_link(tmp_path: Path) -> Non
         set_speed = mav.MAVLink_param_set_message(1, 1, b"WP_SPEED", 2.5, 9)
         echo, _ = ap.request(set_speed, is_type("PARAM_VALUE", param_id="WP_SPEED"))
         assert echo is not None and math.isclose(echo.param_value, 2.5)
+        client.poll("param show WP_SPEED", r"WP_SPEED\s+2\.5")  # the client saw it
+        session = client.text()
+        assert "link 1 down" not in session and "no link" not in session, session[-2000:]
         assert ap.stop() == 0, ap.stderr
         assert "Traceback" not in ap.stderr
         summary = ap.summary()
