@@ -41,6 +41,7 @@ bench: warm
 	$(BIN)/python bench/loop.py
 	$(BIN)/python bench/can.py
 	$(BIN)/python bench/replay.py
+	$(BIN)/python bench/gcs.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
