@@ -187,13 +187,13 @@ class BoatSigning:
             )
         if len(secret_key) != KEY_LEN:
             return f"SETUP_SIGNING refused: a key is {KEY_LEN} bytes"
-        timestamp = max(initial_timestamp, self.signing.timestamp if self.signing else 0)
-        candidate = Signing(secret_key, timestamp)
-        if not candidate.enabled:
+        if not any(secret_key) and initial_timestamp == 0:  # ArduPilot's "signing off"
             self.signing = None
             self._kept_key = None
             self._events.append(f"Signing removed (SETUP_SIGNING on {self._name(link)})")
         else:
+            timestamp = max(initial_timestamp, self.signing.timestamp if self.signing else 0)
+            candidate = Signing(secret_key, timestamp)
             candidate.advance_to_unix(self._unix_now())
             self.signing = candidate
             self._kept_key = candidate.secret_key
