@@ -137,6 +137,7 @@ def parse_mission(data: bytes) -> list[MissionItem]:
 
 
 def _item(index: int, row: Any) -> MissionItem:
+    """One stored item, each field of its JSON type (NaN stored as null)."""
     if not isinstance(row, dict) or set(row) != set(_ITEM_FIELDS):
         raise ValueError(f"item {index}: not an item ({', '.join(_ITEM_FIELDS)})")
     values: dict[str, Any] = {}
@@ -152,7 +153,9 @@ def _item(index: int, row: Any) -> MissionItem:
             value = math.nan
         elif isinstance(value, bool) or not isinstance(value, int | float):
             raise ValueError(f"item {index}: {name} is not a number")
-        values[name] = float(value) if name not in _INT_FIELDS | {"autocontinue"} else value
+        else:
+            value = float(value)
+        values[name] = value
     return MissionItem(**values)
 
 

@@ -31,6 +31,7 @@ from pymavlink import mavutil
 from drivers.hil import HIL_ACTUATOR_CONTROLS, decode_actuators, encode_gps, encode_sensor
 from drivers.mavlink import Encoder, MAVLinkMessage, Parser
 from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample
+from sitl.run import udp_port_bound
 
 REPO = Path(__file__).resolve().parents[1]
 HOST = "127.0.0.1"
@@ -249,8 +250,14 @@ class Autopilot:
 
     def sync(self, timeout_s: float = 15.0) -> None:
         """Frames until the first answer: frames sent before the port was bound are lost,
-        each probe is a new time so none reads as a repeat."""
+        each probe is a new time so none reads as a repeat. The probes start once the
+        port is bound (on Linux, where that can be read): on a loaded machine the start
+        takes seconds, and a first frame seconds into the simulated time is refused by
+        the autopilot's clock as a jump (drivers/timebase.py, noted for the lead)."""
         deadline = time.monotonic() + timeout_s
+        while udp_port_bound(self.sim_port) is False and time.monotonic() < deadline:
+            assert self.process.poll() is None, f"autopilot exited: {self.process.stderr}"
+            time.sleep(0.02)
         while time.monotonic() < deadline:
             assert self.process.poll() is None, f"autopilot exited: {self.process.stderr}"
             frame = self.still_frame()

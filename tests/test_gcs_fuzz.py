@@ -22,6 +22,7 @@ about 16 s (MAVProxy's start and parameter download included).
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import random
@@ -288,9 +289,12 @@ def test_100000_hostile_chunks_on_the_ground_station_link(tmp_path: Path) -> Non
     config = "[links]\nsim_spin_us = 0\n"
     with (
         Autopilot(tmp_path, extra_args=args, config_text=config) as ap,
-        MavProxy(f"udpin:127.0.0.1:{client_port}", tmp_path, modules="param,link") as client,
+        contextlib.ExitStack() as later,
     ):
         prepare(ap)
+        # MAVProxy starts once the vehicle is ready (its start would slow the autopilot's).
+        url = f"udpin:127.0.0.1:{client_port}"
+        client = later.enter_context(MavProxy(url, tmp_path, modules="param,link"))
         stepping_until(ap, client, r"Detected vehicle", 0)
         stepping_until(ap, client, r"Received \d+ parameters", client.send("param fetch"))
         before = observed(ap)
