@@ -1,5 +1,7 @@
 """The state folder's files survive anything: atomic writes, backups, hostile contents.
 
+Also the layers of a parameter's start value and the judging of what is read back.
+
 The kill test runs a real process that rewrites one file as fast as it can (each
 version 200 KB with its own checksum, so a torn write would show) and kills it
 with SIGKILL at 40 seeded instants; after each kill the file and its backup must
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import random
 import signal
@@ -20,6 +23,16 @@ from pathlib import Path
 
 import pytest
 
+from autopilot.mission_items import NAV_WAYPOINT, MissionItem
+from autopilot.params import PARAMETERS
+from autopilot.state import (
+    MISSION_FILE,
+    PARAMS_FILE,
+    ParamLayers,
+    StateDir,
+    encode_mission,
+    encode_params,
+)
 from autopilot.storage import StateWriter, backup_path, read_with_backup, write_atomic
 
 REPO = Path(__file__).resolve().parents[1]
@@ -146,3 +159,48 @@ def test_kill_9_at_any_instant_leaves_the_old_or_the_new_file_never_a_broken_one
         "them; the file and its backup were whole every time"
     )
     assert completed > KILLS  # the kills did land in the middle of a stream of writes
+
+
+# --- the state folder's contents are hostile input too -----------------------------------
+
+
+def test_stored_parameters_that_do_not_fit_are_left_out_and_said(tmp_path: Path) -> None:
+    state = StateDir(tmp_path)
+    (tmp_path / PARAMS_FILE).write_bytes(
+        encode_params({"WP_SPEED": 2.0, "NOT_A_PARAM": 1.0, "WP_RADIUS": 500.0})
+    )
+    values = state.load_params(PARAMETERS)
+    assert values == {"WP_SPEED": 2.0}
+    notes = state.take_notes()
+    assert len(notes) == 2 and all(PARAMS_FILE in n and "left out" in n for n in notes)
+    state.close()
+
+
+def test_a_stored_mission_is_judged_as_an_upload_and_nan_survives(tmp_path: Path) -> None:
+    state = StateDir(tmp_path)
+    home = MissionItem(0, NAV_WAYPOINT, 0, 0, 0, 0, 0, 37.98, 23.72, 0)
+    leg = MissionItem(1, NAV_WAYPOINT, 3, math.nan, 0, 0, 0, 37.99, 23.72, 0)
+    (tmp_path / MISSION_FILE).write_bytes(encode_mission([home, leg]))
+    (loaded_home, loaded_leg) = state.load_mission()
+    assert loaded_home == home and math.isnan(loaded_leg.param1) and loaded_leg.lat_deg == 37.99
+    bad = MissionItem(1, NAV_WAYPOINT, 3, 0, 0, 0, 0, 95.0, 23.72, 0)  # latitude 95
+    (tmp_path / MISSION_FILE).write_bytes(encode_mission([home, bad]))
+    assert state.load_mission() == []
+    (note,) = state.take_notes()
+    assert "latitude" in note and note.endswith("using the defaults")
+    state.close()
+
+
+def test_the_layers_give_the_precedence_the_readme_promises() -> None:
+    layers = ParamLayers(
+        config_file={"A": 1.0, "B": 1.0, "C": 1.0, "D": 1.0},
+        stored={"A": 2.0, "B": 2.0, "C": 2.0},
+        environment={"A": 3.0, "B": 3.0},
+        command_line={"A": 4.0},
+    )
+    assert layers.startup_values() == {"A": 4.0, "B": 3.0, "C": 2.0, "D": 1.0}
+    assert layers.startup_values(with_stored=False)["C"] == 1.0
+    assert [layers.origin(n) for n in "ABCDE"] == [
+        "the command line", "the environment", "the stored parameters", "the config file",
+        "the defaults",
+    ]  # fmt: skip
