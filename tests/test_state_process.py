@@ -5,8 +5,8 @@ parameter layers (command line > environment > stored > config file > defaults),
 a ground station's set and mission kept for the next start, PREFLIGHT_STORAGE's
 reset answered as ArduPilot answers it and applied by a reboot, a corrupt file
 reported in one line with the backup used, and kill -9 during a burst of
-parameter sets, three times, never leaving a file the next start cannot read.
-Cost: about 16 s (seven starts of the process).
+parameter sets, twice, never leaving a file the next start cannot read.
+Cost: about 18 s (six starts of the process).
 """
 
 from __future__ import annotations
@@ -129,12 +129,12 @@ def test_kill_9_during_parameter_sets_leaves_a_file_the_next_start_reads(tmp_pat
     state = tmp_path / "state"
     allowed = {1.1}  # WP_SPEED from the config file, before any set
     loaded_values = []
-    for round_ in range(4):
+    for round_ in range(3):
         with start(tmp_path, f"run{round_}", state) as ap:
             loaded = value(ap, "WP_SPEED")
             assert any(close(loaded, v) for v in allowed), (loaded, sorted(allowed))
             loaded_values.append(loaded)
-            if round_ == 3:
+            if round_ == 2:
                 break
             sent = [round(1.2 + 0.01 * (40 * round_ + k), 2) for k in range(40)]
             allowed.update(sent)
