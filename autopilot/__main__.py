@@ -180,10 +180,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         state_dir.close()
         fail(PROG, str(exc))
+    mission = state_dir.load_mission()
     for note in state_dir.take_notes():
         print(f"{PROG}: {note}", file=sys.stderr, flush=True)
     config = dataclasses.replace(config, estimator=_estimator_for(config, params))
-    mission = state_dir.load_mission()
     state = BoatState(state_dir, ParamStore(state_dir, params, layers))
     signing = BoatSigning(
         state_dir, command_line_key=key, required=signed, trusted=trusted, unix_now=time.time
