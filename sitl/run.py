@@ -7,9 +7,8 @@ QGroundControl and MAVProxy listen. Runs until Ctrl-C (or SIGTERM), then stops
 both and says how they ended.
 
 The simulator starts once the autopilot listens on the HIL port: in real time the
-simulator sends whether or not anyone hears, and at a speed-up the first frame
-the autopilot would hear could be seconds of simulated time in, which its clock
-refuses as a jump (see the lead's note in the issue-12 report).
+simulator sends whether or not anyone hears, and at a speed-up the frames of the
+autopilot's start-up (seconds of simulated time at 10x) would be lost.
 """
 
 from __future__ import annotations

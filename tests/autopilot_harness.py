@@ -252,8 +252,7 @@ class Autopilot:
         """Frames until the first answer: frames sent before the port was bound are lost,
         each probe is a new time so none reads as a repeat. The probes start once the
         port is bound (on Linux, where that can be read): on a loaded machine the start
-        takes seconds, and a first frame seconds into the simulated time is refused by
-        the autopilot's clock as a jump (drivers/timebase.py, noted for the lead)."""
+        takes seconds, which would otherwise be seconds of lost simulated time."""
         deadline = time.monotonic() + timeout_s
         while udp_port_bound(self.sim_port) is False and time.monotonic() < deadline:
             assert self.process.poll() is None, f"autopilot exited: {self.process.stderr}"
