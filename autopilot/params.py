@@ -325,6 +325,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         60.0,
         "s",
         "Arming waits until every estimator innovation has passed its gate this long",
+    ),
     # --- Issue 12: the ground station's side. ------------------------------------------------
     # Manual control from a ground station's RC_CHANNELS_OVERRIDE (MAVProxy's `rc`), mapped as
     # ArduPilot Rover maps its channels (its roll channel steers). Channels above RC8 are not
