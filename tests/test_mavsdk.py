@@ -63,7 +63,9 @@ async def session(port: int) -> dict[str, Any]:
         telemetry = TelemetryAsync(system)
         health = await first(
             telemetry.subscribe_health(),
-            lambda h: h.is_global_position_ok and h.is_home_position_ok,
+            # Armable too: arming waits for ARMING_INNOV_S of settled innovations, as QGC's
+            # "Ready to arm" does.
+            lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable,
             20.0,
         )
         seen["health"] = health
