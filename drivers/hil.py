@@ -1,7 +1,9 @@
 """HIL messages to and from the samples of drivers/samples.py, SI at the boundary.
 
-The simulator encodes its sensors (HIL_SENSOR, HIL_GPS, RPM) and its ground
-truth (HIL_STATE_QUATERNION); the autopilot answers with HIL_ACTUATOR_CONTROLS.
+The simulator encodes its sensors (HIL_SENSOR, HIL_GPS, RPM, and its battery
+monitor as BATTERY_STATUS, the message a flight controller sends of its own) and
+its ground truth (HIL_STATE_QUATERNION); the autopilot answers with
+HIL_ACTUATOR_CONTROLS.
 Encoders pack straight from the sample fields in wire order (see MessageSpec),
 so a frame costs one struct call and one CRC per message.
 
@@ -19,13 +21,22 @@ from typing import Any
 
 from drivers.mavlink.codec import Encoder, RawPacket
 from drivers.mavlink.specs import spec
-from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample, RpmSample, TruthState
+from drivers.samples import (
+    ActuatorCommand,
+    BatterySample,
+    GpsFix,
+    ImuSample,
+    MagSample,
+    RpmSample,
+    TruthState,
+)
 
 HIL_SENSOR = spec("HIL_SENSOR")
 HIL_GPS = spec("HIL_GPS")
 RPM = spec("RPM")
 HIL_STATE_QUATERNION = spec("HIL_STATE_QUATERNION")
 HIL_ACTUATOR_CONTROLS = spec("HIL_ACTUATOR_CONTROLS")
+BATTERY_STATUS = spec("BATTERY_STATUS")
 
 # The simulator's own component id (MAV_COMP_ID_USER27): its packets and the autopilot's
 # share the system id, and a log must tell them apart.
@@ -37,6 +48,10 @@ MAG_BITS = 0x1C0
 IMU_BITS = ACCEL_BITS | GYRO_BITS
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 UNKNOWN_U16 = 0xFFFF
+UNKNOWN_I16 = -1  # BATTERY_STATUS current_battery and current_consumed: not measured
+UNKNOWN_TEMPERATURE = 0x7FFF  # BATTERY_STATUS temperature: INT16_MAX
+MAV_BATTERY_FUNCTION_ALL = 1
+MAV_BATTERY_TYPE_LIPO = 1
 _ZERO_UNUSED = (0.0,) * 13
 
 
@@ -112,6 +127,29 @@ def encode_gps(enc: Encoder, fix: GpsFix) -> bytes:
 def encode_rpm(enc: Encoder, sample: RpmSample) -> bytes:
     """RPM carries no time; decoders date it by the HIL_SENSOR before it in the frame."""
     return enc.pack(RPM, (sample.rpm, 0.0))
+
+
+def encode_battery(enc: Encoder, sample: BatterySample) -> bytes:
+    """BATTERY_STATUS of the pack: its voltage in cell 0 and the others unknown, as MAVLink
+    asks when the cells are not measured one by one. It carries no time; decoders date
+    it by the HIL_SENSOR before it, as RPM."""
+    consumed, current = sample.consumed_mah, sample.current_a
+    return enc.pack(
+        BATTERY_STATUS,
+        (
+            _measured(round(consumed)) if math.isfinite(consumed) else UNKNOWN_I16,
+            -1,  # energy_consumed: not measured
+            UNKNOWN_TEMPERATURE,
+            _u16(sample.voltage_v * 1000.0),
+            *(UNKNOWN_U16,) * 9,
+            _measured(_i16(current * 100.0)) if math.isfinite(current) else UNKNOWN_I16,
+            0,  # id
+            MAV_BATTERY_FUNCTION_ALL,
+            MAV_BATTERY_TYPE_LIPO,
+            -1,  # battery_remaining: the autopilot works it out from its BATT_CAPACITY
+            0, 0, 0, 0, 0, 0, 0, 0,  # time_remaining, charge_state, voltages_ext, mode, faults
+        ),
+    )
 
 
 def encode_truth(enc: Encoder, truth: TruthState) -> bytes:
@@ -218,6 +256,25 @@ def decode_rpm(raw: RawPacket, time_usec: int) -> RpmSample | None:
     return RpmSample(time_usec, rpm) if math.isfinite(rpm) else None
 
 
+def decode_battery(raw: RawPacket, time_usec: int) -> BatterySample | Issue:
+    """The pack's voltage, current and consumed charge; unknown current or charge are NaN.
+
+    A message without a voltage (cell 0 unknown) is no reading of the pack: an Issue.
+    A pack of more than 65.5 V would put its voltage in `voltages_ext` as well; none of
+    ours does, so cell 0 alone is read.
+    """
+    v = BATTERY_STATUS.payload.unpack(raw.payload)
+    consumed, millivolts, centiamps = v[0], v[3], v[13]
+    if millivolts == UNKNOWN_U16:
+        return Issue("battery_voltage_unknown", "BATTERY_STATUS without a voltage ignored")
+    return BatterySample(
+        time_usec,
+        millivolts * 1e-3,
+        math.nan if centiamps == UNKNOWN_I16 else centiamps * 0.01,
+        math.nan if consumed == UNKNOWN_I16 else float(consumed),
+    )
+
+
 def decode_truth(raw: RawPacket) -> TruthState:
     v = HIL_STATE_QUATERNION.payload.unpack(raw.payload)
     roll, pitch, yaw = euler_from_quaternion(v[1], v[2], v[3], v[4])
@@ -290,6 +347,7 @@ class HilFrame:
     gps: list[GpsFix] = field(default_factory=list)
     rpm: list[RpmSample] = field(default_factory=list)
     truth: list[TruthState] = field(default_factory=list)
+    battery: list[BatterySample] = field(default_factory=list)
     issues: list[Issue] = field(default_factory=list)
     other: list[RawPacket] = field(default_factory=list)  # not a simulator-to-autopilot HIL message
 
@@ -300,7 +358,8 @@ class HilFrame:
 
 
 def decode_frame(packets: Iterable[RawPacket], *, truth: bool = True) -> HilFrame:
-    """Sensor samples of a simulator datagram; RPM is dated by the last HIL message before it.
+    """Sensor samples of a simulator datagram; RPM and BATTERY_STATUS are dated by the last
+    HIL_SENSOR before them.
 
     With `truth=False` HIL_STATE_QUATERNION is skipped (not decoded, not in `other`): an
     autopilot must not see the ground truth, and decoding it costs a frame's microseconds.
@@ -352,6 +411,12 @@ def decode_frame(packets: Iterable[RawPacket], *, truth: bool = True) -> HilFram
         elif msgid == HIL_STATE_QUATERNION.msgid:
             if truth:
                 frame.truth.append(decode_truth(raw))
+        elif msgid == BATTERY_STATUS.msgid:
+            battery = decode_battery(raw, last_time)
+            if isinstance(battery, Issue):
+                issues.append(battery)
+            else:
+                frame.battery.append(battery)
         else:
             frame.other.append(raw)
     return frame
@@ -390,6 +455,11 @@ def _finite(v: tuple[float, float, float]) -> bool:
 def _u16(x: float) -> int:
     """A non-negative quantity in a uint16 field; UINT16_MAX is reserved for 'unknown'."""
     return min(max(round(x), 0), UNKNOWN_U16 - 1) if math.isfinite(x) else UNKNOWN_U16
+
+
+def _measured(x: int) -> int:
+    """A measured value that rounds to -1, which BATTERY_STATUS reserves for "unknown": 0."""
+    return 0 if x == UNKNOWN_I16 else x
 
 
 def _i16(x: float) -> int:

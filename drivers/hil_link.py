@@ -28,13 +28,13 @@ from typing import TypeVar
 from drivers.hil import HilFrame, decode_frame, encode_actuators
 from drivers.links import AdaptiveSpin, Link, UdpLink, let_the_loop_run
 from drivers.mavlink import Encoder, Parser
-from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample, RpmSample
+from drivers.samples import ActuatorCommand, BatterySample, GpsFix, ImuSample, MagSample, RpmSample
 from drivers.sinks import GuardedSink, OutputLimits
 from drivers.sources import Sample, SampleBatch, SampleSink, SourceReport
 from drivers.timebase import SourceClock
 
 Tap = Callable[[Sequence[bytes]], None]
-_S = TypeVar("_S", ImuSample, MagSample, GpsFix, RpmSample)
+_S = TypeVar("_S", ImuSample, MagSample, GpsFix, RpmSample, BatterySample)
 JUMP_USEC = 250_000
 
 
@@ -149,7 +149,8 @@ class HilSource:
 
         Each HIL_SENSOR's time is checked by the SourceClock; a refused one takes its IMU
         and magnetometer samples with it, and the GPS and RPM of a frame whose last
-        HIL_SENSOR was refused go too (they carry that sample's time).
+        HIL_SENSOR was refused go too (they carry that sample's time), and so do the
+        battery monitor's readings.
         """
         samples: list[Sample] = []
         mapper = self.clock
@@ -179,6 +180,7 @@ class HilSource:
         offset = last - frame.sensors[-1].time_usec
         samples += [_restamped(fix, offset) for fix in frame.gps]
         samples += [_restamped(rpm, offset) for rpm in frame.rpm]
+        samples += [_restamped(battery, offset) for battery in frame.battery]
         return samples, last
 
     def on_datagram(self, datagram: bytes, sink: SampleSink) -> None:

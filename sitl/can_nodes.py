@@ -5,9 +5,10 @@ python-can bus (one socket and one reader thread, `BusHub`):
 - the ESC node takes `uavcan.equipment.esc.RawCommand` (the two jets' slots;
   both jets share one motor in the model, so it drives it with the mean of the
   two, and says once if they differ) and publishes `uavcan.equipment.esc.Status`
-  for each slot with the simulated RPM, the battery voltage and the motor
-  current, at the RPM sensor's rate. Like a real ESC it stops its motor when it
-  has heard no RawCommand for `ESC_TIMEOUT_S` (0.5 s) of the simulated clock.
+  for each slot with the simulated RPM, the pack's voltage and the current the
+  ESC draws from it (sitl/battery.py), at the RPM sensor's rate. Like a real ESC
+  it stops its motor when it has heard no RawCommand for `ESC_TIMEOUT_S` (0.5 s)
+  of the simulated clock.
 - the servo node takes `uavcan.equipment.actuator.ArrayCommand` entries for the
   nozzle's and the bucket's actuator ids and reads them back into the command's
   meaning with the same mapping the autopilot uses (`DroneCanSettings`).
@@ -56,7 +57,6 @@ class SimCanOptions:
     settings: DroneCanSettings  # the slots, actuator ids and servo mapping (as the autopilot's)
     esc_node_id: int = ESC_NODE_ID
     servo_node_id: int = SERVO_NODE_ID
-    battery_voltage_v: float = 11.1
     sync_timeout_s: float = SYNC_TIMEOUT_S
 
 
@@ -90,7 +90,6 @@ class SimEscNode:
     def __init__(self, node: CanNode, options: SimCanOptions, log: TextIO) -> None:
         self.node = node
         self.slots = options.settings.esc_indices
-        self.voltage_v = options.battery_voltage_v
         self.log = log
         self.throttle = _Marked(0.0)
         self.heard_usec: int | None = None  # simulated time the last RawCommand was heard
@@ -135,11 +134,11 @@ class SimEscNode:
             return 0.0
         return value
 
-    def publish(self, rpm: float, current_a: float) -> None:
-        """One esc.Status for each jet's slot."""
+    def publish(self, rpm: float, voltage_v: float, current_a: float) -> None:
+        """One esc.Status for each jet's slot: the pack's voltage, each ESC's input current."""
         for slot in self.slots:
             self.node.broadcast(EscStatus(
-                error_count=0, voltage=self.voltage_v, current=current_a,
+                error_count=0, voltage=voltage_v, current=current_a,
                 temperature=math.nan, rpm=max(-131072, min(131071, round(rpm))),
                 power_rating_pct=0, esc_index=slot,
             ))  # fmt: skip
@@ -265,10 +264,10 @@ class SimCanActuators:
         motor = self.esc.throttle_at(time_usec, throttle, heard)
         return ActuatorCommand(time_usec, motor, servos[0], servos[1])
 
-    def after_frame(self, frame: Any, motor_current_a: float) -> None:
+    def after_frame(self, frame: Any, voltage_v: float, esc_current_a: float) -> None:
         """esc.Status for each RPM reading the frame made (the RPM sensor's rate)."""
         for sample in frame.rpm:
-            self.esc.publish(sample.rpm, motor_current_a)
+            self.esc.publish(sample.rpm, voltage_v, esc_current_a)
 
     def close(self) -> None:
         for task in self._tasks:

@@ -14,7 +14,7 @@ import signal
 import sys
 from collections.abc import Sequence
 from contextlib import ExitStack
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, NoReturn, TextIO
 
@@ -23,7 +23,7 @@ from drivers.can.settings import DroneCanSettings
 from drivers.links import LinkError, UdpLink, parse_url
 from drivers.tomlconfig import ConfigError, from_dict, load, read_toml
 from sitl.can_nodes import ESC_NODE_ID, SERVO_NODE_ID, SimCanActuators, SimCanOptions
-from sitl.config import EnvironmentConfig, load_boat_config
+from sitl.config import BatteryConfig, EnvironmentConfig, check_battery, load_boat_config
 from sitl.link import LinkOptions, PeerSilent, SimLink
 from sitl.world import Fault, Home, World, truth_csv_header, truth_csv_row
 
@@ -47,6 +47,13 @@ class Scenario:
     environment: EnvironmentConfig | None
     faults: tuple[Fault, ...]
     boat: Path | None = None  # the boat config the scenario names; None: configs/boat.toml
+    battery: dict[str, Any] = field(default_factory=dict)  # [battery] keys given
+
+    def battery_of(self, boat: BatteryConfig) -> BatteryConfig:
+        """The boat's pack with the scenario's [battery] keys in place of its own."""
+        battery = replace(boat, **self.battery)
+        check_battery(battery, "battery")
+        return battery
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -111,8 +118,20 @@ def load_scenario(path: str | Path) -> Scenario:
         if boat is None:
             fail(f"boat: {data['boat']!r} is not a file (relative to the scenario or the "
                  "repository)")  # fmt: skip
-    return Scenario(seed, None if duration is None else float(duration), home, environment,
-                    tuple(faults), boat)  # fmt: skip
+    battery: dict[str, Any] = {}
+    if "battery" in data:
+        try:
+            given = from_dict(BatteryConfig, data["battery"], "battery")
+        except ConfigError as exc:
+            fail(str(exc))
+        battery = {key: getattr(given, key) for key in data["battery"]}
+    scenario = Scenario(seed, None if duration is None else float(duration), home, environment,
+                        tuple(faults), boat, battery)  # fmt: skip
+    try:
+        scenario.battery_of(BatteryConfig())
+    except ConfigError as exc:
+        fail(str(exc))
+    return scenario
 
 
 def _boat_path(value: Any, scenario: Path) -> Path | None:
@@ -171,8 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--truth", metavar="FILE.csv", help="write the true state at every physics step to this CSV"
     )
     p.add_argument("--scenario", metavar="FILE.toml",
-                   help="take seed, duration_s, boat, [home], [environment] and [[faults]] "
-                        "from a scenario file (flags given here win)")  # fmt: skip
+                   help="take seed, duration_s, boat, [home], [environment], [battery] and "
+                        "[[faults]] from a scenario file (flags given here win)")  # fmt: skip
     p.add_argument(
         "--retry-ms",
         metavar="MS",
@@ -237,7 +256,7 @@ def add_can_arguments(p: argparse.ArgumentParser) -> None:
                           "of both)")  # fmt: skip
 
 
-def can_options(args: argparse.Namespace, config: Any) -> SimCanOptions | None:
+def can_options(args: argparse.Namespace) -> SimCanOptions | None:
     """The CAN nodes' options from the flags, or None for `--actuators hil`."""
     if args.actuators != "dronecan":
         return None
@@ -254,7 +273,6 @@ def can_options(args: argparse.Namespace, config: Any) -> SimCanOptions | None:
         settings=settings,
         esc_node_id=args.can_esc_node_id,
         servo_node_id=args.can_servo_node_id,
-        battery_voltage_v=config.motor.battery_voltage_v,
     )
 
 
@@ -314,7 +332,7 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
         args.connect, supported=("udpin", "udpout"))
     scenario = load_scenario(args.scenario) if args.scenario else None
     config = load_boat_config(args.config or (scenario.boat if scenario else None))
-    bus_options = can_options(args, config)
+    bus_options = can_options(args)
     seed = args.seed if args.seed is not None else (scenario.seed if scenario and scenario.seed
                                                     is not None else 0)  # fmt: skip
     duration = args.duration if args.duration is not None else (scenario and scenario.duration_s)
@@ -324,6 +342,7 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
         seed,
         environment=scenario.environment if scenario else None,
         faults=scenario.faults if scenario else (),
+        battery=scenario.battery_of(config.battery) if scenario else None,
     )
     options = LinkOptions(
         frame_usec=config.frame_period_usec,

@@ -9,6 +9,8 @@ once in `load_boat_config`, so the simulator's hot loop never re-checks them.
 from __future__ import annotations
 
 import dataclasses
+import itertools
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,14 +52,41 @@ class WaterjetConfig:
 
 @dataclass(frozen=True)
 class MotorConfig:
-    battery_voltage_v: float = bounded(11.1, lo=0.0, lo_open=True, unit="V")
-    resistance_ohm: float = bounded(0.4, lo=0.0, lo_open=True, unit="ohm")
-    inductance_h: float = bounded(1e-4, lo=0.0, lo_open=True, unit="H")
-    back_emf_vs_per_rad: float = bounded(6.06e-3, lo=0.0, lo_open=True, unit="V s/rad")
-    torque_nm_per_a: float = bounded(6.06e-3, lo=0.0, lo_open=True, unit="N m/A")
+    resistance_ohm: float = bounded(0.515, lo=0.0, lo_open=True, unit="ohm")
+    inductance_h: float = bounded(1.29e-4, lo=0.0, lo_open=True, unit="H")
+    back_emf_vs_per_rad: float = bounded(6.88e-3, lo=0.0, lo_open=True, unit="V s/rad")
+    torque_nm_per_a: float = bounded(6.88e-3, lo=0.0, lo_open=True, unit="N m/A")
     inertia_kgm2: float = bounded(5e-6, lo=0.0, lo_open=True, unit="kg m^2")
     coulomb_friction_nm: float = bounded(1e-3, lo=0.0, unit="N m")
     viscous_friction_nms: float = bounded(2e-7, lo=0.0, unit="N m s")
+
+
+# Resting (open-circuit) voltage of one LiPo cell at 0 %, 5 %, ... 100 % charge: the
+# common LiPo discharge chart (4.20 V full, 3.84 V half, 3.27 V empty).
+LIPO_CELL_OCV_V = (
+    3.27, 3.61, 3.69, 3.71, 3.73, 3.75, 3.77, 3.79, 3.80, 3.82, 3.84,
+    3.85, 3.87, 3.91, 3.95, 3.98, 4.02, 4.08, 4.11, 4.15, 4.20,
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class BatteryConfig:
+    """The pack behind both motors (sitl/battery.py); a scenario's [battery] replaces it."""
+
+    cells: int = bounded(3, lo=1, hi=14)
+    capacity_mah: float = bounded(5000.0, lo=0.0, lo_open=True, unit="mAh")
+    internal_resistance_ohm: float = bounded(0.03, lo=0.0, hi=10.0, unit="ohm")
+    initial_charge: float = bounded(1.0, lo=0.0, hi=1.0)
+    cell_ocv_v: tuple[float, ...] = field(default=LIPO_CELL_OCV_V)
+
+
+@dataclass(frozen=True)
+class BatteryMonitorConfig:
+    """A power module: the pack's voltage and current, as a flight controller reads them."""
+
+    rate_hz: float = bounded(10.0, lo=0.0, lo_open=True, unit="Hz")
+    voltage_noise_v: float = bounded(0.01, lo=0.0, unit="V")
+    current_noise_a: float = bounded(0.05, lo=0.0, unit="A")
 
 
 @dataclass(frozen=True)
@@ -157,6 +186,8 @@ class BoatConfig:
     hull: HullConfig = field(default_factory=HullConfig)
     waterjet: WaterjetConfig = field(default_factory=WaterjetConfig)
     motor: MotorConfig = field(default_factory=MotorConfig)
+    battery: BatteryConfig = field(default_factory=BatteryConfig)
+    battery_monitor: BatteryMonitorConfig = field(default_factory=BatteryMonitorConfig)
     nozzle: NozzleConfig = field(default_factory=NozzleConfig)
     bucket: BucketConfig = field(default_factory=BucketConfig)
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
@@ -212,6 +243,17 @@ def replace_environment(config: BoatConfig, environment: EnvironmentConfig) -> B
     return dataclasses.replace(config, environment=environment)
 
 
+def check_battery(battery: BatteryConfig, where: str = "battery") -> None:
+    """The cross-field rules of a [battery] table (the boat's or a scenario's)."""
+    ocv = battery.cell_ocv_v
+    if len(ocv) < 2:
+        raise ConfigError(f"{where}.cell_ocv_v: needs at least 2 voltages (0 % and 100 %)")
+    if any(not (math.isfinite(v) and 0.5 <= v <= 5.0) for v in ocv):
+        raise ConfigError(f"{where}.cell_ocv_v: each voltage must be 0.5..5 V, got {list(ocv)}")
+    if any(b <= a for a, b in itertools.pairwise(ocv)):
+        raise ConfigError(f"{where}.cell_ocv_v: must rise from empty to full, got {list(ocv)}")
+
+
 def _check_consistency(c: BoatConfig, where: str) -> None:
     def key(name: str) -> str:
         return f"{where}.{name}" if where else name
@@ -231,13 +273,15 @@ def _check_consistency(c: BoatConfig, where: str) -> None:
             f"{key('sim.frame_period_s')}: must be a whole number of IMU periods ({imu} us)"
         )
     for section, rate in (("mag", c.mag.rate_hz), ("gps", c.gps.rate_hz),
-                          ("rpm_sensor", c.rpm_sensor.rate_hz)):
+                          ("rpm_sensor", c.rpm_sensor.rate_hz),
+                          ("battery_monitor", c.battery_monitor.rate_hz)):
         ratio = c.imu.rate_hz / rate
         if rate > c.imu.rate_hz or abs(ratio - round(ratio)) > 1e-9:
             raise ConfigError(
                 f"{key(section + '.rate_hz')}: must divide the IMU rate {c.imu.rate_hz:g} Hz, "
                 f"got {rate:g}"
             )
+    check_battery(c.battery, key("battery"))
     for name, vector in (("imu.accel_bias_mps2", c.imu.accel_bias_mps2),
                          ("imu.gyro_bias_radps", c.imu.gyro_bias_radps),
                          ("mag.hard_iron_gauss", c.mag.hard_iron_gauss)):

@@ -366,6 +366,25 @@ class BoatModel:
             jc.nozzle_slew_radps, jc.bucket_slew_per_s,
         )
 
+    def set_supply(self, voltage_v: float, series_ohm: float) -> None:
+        """The motors' supply from now on: EMF `voltage_v` behind `series_ohm` more than
+        the armature's resistance (the battery as each motor sees it, sitl/battery.py).
+
+        Rewrites the entries of `constants` that hold the supply, with the same
+        expressions as the constructor, so `set_supply(jets.battery_v, 0.0)` leaves them
+        bit for bit as built.
+        """
+        jc = self.jets
+        inv_r, inv_j = 1.0 / (jc.resistance + series_ohm), jc.inv_inertia
+        c = self.constants
+        c[7] = voltage_v
+        c[9] = inv_r
+        c[10] = jc.torque_k * inv_r * voltage_v * inv_j
+        c[11] = (jc.torque_k * jc.back_emf * inv_r + jc.viscous) * inv_j
+        dynamic = self._dynamic_constants
+        self._dynamic_constants = (*dynamic[:5], voltage_v, jc.resistance + series_ohm,
+                                   *dynamic[7:])
+
     def resolves_current(self, dt_s: float) -> bool:
         """Whether a step of dt_s is short enough to integrate L di/dt explicitly."""
         return dt_s <= 0.5 * self.electrical_tau_s

@@ -30,6 +30,7 @@ from drivers.hil import (
     HIL_ACTUATOR_CONTROLS,
     SIMULATOR_COMPID,
     decode_actuators,
+    encode_battery,
     encode_gps,
     encode_rpm,
     encode_sensor,
@@ -50,6 +51,8 @@ class SimulatedWorld(Protocol):
 
     @property
     def state(self) -> Any: ...
+
+    def esc_reading(self) -> tuple[float, float]: ...
 
 
 @dataclass(frozen=True)
@@ -74,7 +77,7 @@ class BusActuators(Protocol):
 
     def realtime_command(self, time_usec: int) -> ActuatorCommand: ...
 
-    def after_frame(self, frame: Any, motor_current_a: float) -> None: ...
+    def after_frame(self, frame: Any, voltage_v: float, esc_current_a: float) -> None: ...
 
 
 class PeerSilent(Exception):
@@ -117,6 +120,7 @@ class FrameEncoder:
         parts = [encode_sensor(enc, imu, mags.get(imu.time_usec)) for imu in frame.imu]
         parts += [encode_gps(enc, fix) for fix in frame.gps]
         parts += [encode_rpm(enc, rpm) for rpm in frame.rpm]
+        parts += [encode_battery(enc, sample) for sample in frame.battery]
         parts.append(encode_truth(enc, frame.truth))
         return b"".join(parts)
 
@@ -210,7 +214,7 @@ class SimLink:
     def _step(self) -> tuple[bytes, int]:
         frame = self.world.advance(self.command, self.options.frame_usec, self.on_step)
         if self.actuators is not None and frame.rpm:
-            self.actuators.after_frame(frame, self.world.state.motor_current_a)
+            self.actuators.after_frame(frame, *self.world.esc_reading())
         self.stats.frames += 1
         self.stats.sim_time_s = frame.time_usec * 1e-6
         last_sensor = frame.imu[-1].time_usec if frame.imu else frame.time_usec

@@ -39,7 +39,7 @@ from sitl.world import Home
 
 VEHICLE_SYSID = 1
 TOP_LEVEL_KEYS = {
-    "seed", "duration_s", "home", "environment", "faults",
+    "seed", "duration_s", "home", "environment", "faults", "battery",
     "mission", "guided", "params", "auto_start_s", "hold_after_s", "boat",
 }  # fmt: skip
 DEFAULT_AUTO_START_S = 15.0

@@ -1,4 +1,5 @@
-"""Sensor models: IMU, magnetometer, GPS and shaft RPM, each with its own Generator.
+"""Sensor models: IMU, magnetometer, GPS, shaft RPM and the battery monitor, each with its
+own Generator.
 
 All samples are taken at IMU sample instants (the other rates divide the IMU rate),
 because the link packs IMU and magnetometer into the same HIL_SENSOR message.
@@ -25,8 +26,8 @@ import numpy as np
 import numpy.typing as npt
 
 from drivers.geo import LocalFrame
-from drivers.samples import GpsFix, ImuSample, MagSample, RpmSample
-from sitl.config import GpsConfig, ImuConfig, MagConfig, RpmSensorConfig
+from drivers.samples import BatterySample, GpsFix, ImuSample, MagSample, RpmSample
+from sitl.config import BatteryMonitorConfig, GpsConfig, ImuConfig, MagConfig, RpmSensorConfig
 
 GRAVITY_MPS2 = 9.80665
 NAN = float("nan")
@@ -236,3 +237,25 @@ class RpmSensor:
     def sample(self, time_usec: int, rpm: float) -> RpmSample:
         measured = rpm + self.c.noise_rpm * self.normals.take(1)[0]
         return RpmSample(time_usec, measured if measured > 0.0 else 0.0)
+
+
+class BatteryMonitor:
+    """A power module on the pack: voltage and current with noise, and the charge consumed.
+
+    The consumed charge is what a flight controller makes of it: the measured current
+    summed over the samples since the start (the monitor cannot know how full the pack
+    was when it was connected, so it counts from zero, as ArduPilot's does).
+    """
+
+    def __init__(self, config: BatteryMonitorConfig, rng: np.random.Generator) -> None:
+        self.c = config
+        self.period_s = 1.0 / config.rate_hz
+        self.normals = NormalStream(rng)
+        self.consumed_mah = 0.0
+
+    def sample(self, time_usec: int, voltage_v: float, current_a: float) -> BatterySample:
+        noise_v, noise_a = self.normals.take(2)
+        volts = voltage_v + self.c.voltage_noise_v * noise_v
+        amps = current_a + self.c.current_noise_a * noise_a
+        self.consumed_mah += amps * self.period_s / 3.6
+        return BatterySample(time_usec, volts if volts > 0.0 else 0.0, amps, self.consumed_mah)

@@ -9,8 +9,11 @@ T_load = P / (eta omega) = k omega^2 and the brake power grows with rpm^3; at V1
 the thrust is Psi = (4 rho A7 (eta P_brake)^2)^(1/3) (eq. A8) and grows with rpm^2.
 
 The motor obeys V = R i + L di/dt + K_e omega and J domega/dt = K_t i - T_f - T_load,
-with V = duty * V_batt. The electrical time constant L/R of a small brushed motor
-(a fraction of a millisecond) is far below the physics step; explicit RK4 on it would
+with V = duty * V_batt. `battery_v` is the pack's open-circuit voltage at its initial
+charge, the supply of a model on its own; the world replaces it every frame with the
+pack's present voltage and resistance (sitl/battery.py, `BoatModel.set_supply`).
+The electrical time constant L/R of a small brushed motor (a fraction of a
+millisecond) is far below the physics step; explicit RK4 on it would
 diverge, so when dt R / L is large the current takes its quasi-steady value
 (singular perturbation), which changes omega(t) by O(L/R) only.
 """
@@ -20,6 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from sitl.battery import Battery
 from sitl.config import BoatConfig
 
 RPM_PER_RADPS = 60.0 / (2.0 * math.pi)
@@ -62,7 +66,7 @@ class JetConstants:
             load_k=rho * cq**3 / (2.0 * area**2 * jet.pump_efficiency),
             reverse_efficiency=jet.reverse_efficiency,
             x_m=jet.x_m,
-            battery_v=motor.battery_voltage_v,
+            battery_v=Battery(config.battery, jet.count).open_circuit_v(),
             resistance=motor.resistance_ohm,
             inductance=motor.inductance_h,
             back_emf=motor.back_emf_vs_per_rad,

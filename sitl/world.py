@@ -16,6 +16,11 @@ Faults: during a "gps_outage" no fixes are produced; during a "mag_outage" no
 magnetometer samples; during an "imu_outage" the IMU samples are still produced
 (the link's lockstep is timed by them) but read NaN, as a failed chip does.
 "gcs_link_loss" is the link's business; `fault_active` reports it.
+
+The battery (sitl/battery.py) supplies the motors: before each frame's steps the hull
+gets the pack's voltage and its resistance at the frame's duty, after them the pack
+is charged with the current the steps drew; the battery monitor samples the pack at
+its rate, at IMU instants like the other sensors.
 """
 
 from __future__ import annotations
@@ -27,16 +32,26 @@ from dataclasses import dataclass
 import numpy as np
 
 from drivers.geo import LocalFrame
-from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample, RpmSample, TruthState
-from sitl.config import BoatConfig, EnvironmentConfig
+from drivers.samples import (
+    ActuatorCommand,
+    BatterySample,
+    GpsFix,
+    ImuSample,
+    MagSample,
+    RpmSample,
+    TruthState,
+)
+from sitl.battery import Battery
+from sitl.config import BatteryConfig, BoatConfig, EnvironmentConfig
 from sitl.environment import Environment
 from sitl.hull import ROW_FIELDS, STATE_FIELDS, BoatModel, BoatState, initial_state
-from sitl.sensors import Gps, Imu, Magnetometer, RpmSensor
+from sitl.sensors import BatteryMonitor, Gps, Imu, Magnetometer, RpmSensor
 from sitl.waterjet import RPM_PER_RADPS
 
 FAULT_KINDS = ("gps_outage", "mag_outage", "imu_outage", "gcs_link_loss")
 # The first of the columns of a step's row the IMU reads: u, v, r, u', v'.
 IMU_MOTION = ROW_FIELDS.index("u_mps")
+MOTOR_CURRENT = ROW_FIELDS.index("motor_current_a")
 
 
 @dataclass(frozen=True)
@@ -74,6 +89,7 @@ class Frame:
     gps: tuple[GpsFix, ...]
     rpm: tuple[RpmSample, ...]
     truth: TruthState  # at time_usec
+    battery: tuple[BatterySample, ...] = ()  # the battery monitor's, at IMU times
 
 
 class World:
@@ -84,7 +100,9 @@ class World:
         seed: int,
         environment: EnvironmentConfig | None = None,
         faults: Sequence[Fault] = (),
+        battery: BatteryConfig | None = None,
     ) -> None:
+        """`environment` and `battery` replace the config's (a scenario's tables)."""
         self.config = config
         self.home = home
         self.faults = tuple(faults)
@@ -96,8 +114,10 @@ class World:
         self.mag_every = round(imu_rate / config.mag.rate_hz)
         self.gps_every = round(imu_rate / config.gps.rate_hz)
         self.rpm_every = round(imu_rate / config.rpm_sensor.rate_hz)
-        env_rng, imu_rng, mag_rng, gps_rng, rpm_rng = (
-            np.random.Generator(np.random.PCG64(s)) for s in np.random.SeedSequence(seed).spawn(5)
+        self.battery_every = round(imu_rate / config.battery_monitor.rate_hz)
+        # Children by index: a source added at the end leaves the others' numbers as they were.
+        env_rng, imu_rng, mag_rng, gps_rng, rpm_rng, battery_rng = (
+            np.random.Generator(np.random.PCG64(s)) for s in np.random.SeedSequence(seed).spawn(6)
         )
         dt_s = self.step_usec * 1e-6
         imu_s = self.imu_period_usec * 1e-6
@@ -112,6 +132,9 @@ class World:
         self.mag = Magnetometer(config.mag, mag_rng)
         self.gps = Gps(config.gps, self.local, imu_s * self.gps_every, imu_s, gps_rng)
         self.rpm_sensor = RpmSensor(config.rpm_sensor, rpm_rng)
+        self.battery = Battery(battery if battery is not None else config.battery,
+                               config.waterjet.count)
+        self.battery_monitor = BatteryMonitor(config.battery_monitor, battery_rng)
         self.steps_per_imu = self.imu_period_usec // self.step_usec
         self.integrate_steps = self.model.steps_integrator_for(dt_s)
         self.outages = {kind: tuple((round(f.start_s * 1e6),
@@ -139,6 +162,12 @@ class World:
             self._state = BoatState(self._time_usec, *self._x.tolist())
         return self._state
 
+    def esc_reading(self) -> tuple[float, float]:
+        """What each ESC measures at the end of the last frame: the pack's voltage and the
+        current it draws from the pack."""
+        pack = self.battery
+        return pack.terminal_v, pack.current_a / pack.motors
+
     def fault_active(self, kind: str, time_usec: int | None = None) -> bool:
         t = self._time_usec if time_usec is None else time_usec
         return any(f.kind == kind and f.active(t) for f in self.faults)
@@ -163,9 +192,13 @@ class World:
         if len(out) != steps:
             out = self._rows = np.empty((steps, len(ROW_FIELDS)))
         table, row = self.environment.forcing_table(t, step, steps)
+        pack = self.battery
+        supply_v = pack.open_circuit_v()
+        self.model.set_supply(supply_v, pack.series_ohm(throttle))
         self.integrate_steps(self.model.constants, self.environment.wind, table, row, self._x,
                              throttle, nozzle_cmd, bucket_cmd, step * 1e-6, out)
         rows = out.tolist()
+        pack.draw(throttle, [r[MOTOR_CURRENT] for r in rows], step * 1e-6)
         if on_step is not None:
             for k, truth_row in enumerate(rows, 1):
                 on_step(BoatState(t + k * step, *truth_row[:len(STATE_FIELDS)]))
@@ -179,6 +212,7 @@ class World:
         mag: list[MagSample] = []
         gps: list[GpsFix] = []
         rpm: list[RpmSample] = []
+        battery: list[BatterySample] = []
         mag_sample, rpm_sample = self.mag.sample, self.rpm_sensor.sample
         gps_record, gps_sample = self.gps.record, self.gps.sample
         mag_every, gps_every, rpm_every = self.mag_every, self.gps_every, self.rpm_every
@@ -195,12 +229,16 @@ class World:
                     gps.append(fix)
             if tick % rpm_every == 0:
                 rpm.append(rpm_sample(t, w * RPM_PER_RADPS))
+            if tick % self.battery_every == 0:
+                amps = pack.pack_current_a(throttle, rows[k][MOTOR_CURRENT])
+                battery.append(self.battery_monitor.sample(
+                    t, supply_v - pack.resistance_ohm * amps, amps))
         self._time_usec = t
         self._state = None
         (north, east, psi, _, _, r, _, _, _, _, _, _, _, _, _, vel_n, vel_e) = rows[-1]
         lat, lon, alt = self.local.to_geodetic(north, east)
         truth = TruthState(t, lat, lon, alt, 0.0, 0.0, psi, 0.0, 0.0, r, vel_n, vel_e, 0.0)
-        return Frame(t, tuple(imu), tuple(mag), tuple(gps), tuple(rpm), truth)
+        return Frame(t, tuple(imu), tuple(mag), tuple(gps), tuple(rpm), truth, tuple(battery))
 
     def truth(self, state: BoatState) -> TruthState:
         lat, lon, alt = self.local.to_geodetic(state.north_m, state.east_m)

@@ -184,13 +184,13 @@ def test_commands_beyond_the_actuator_travel_are_clamped() -> None:
 
 
 @pytest.mark.parametrize(("physics_step_s", "motor_inductance_h"),
-                         [(0.01, None), (0.005, None), (0.01, 1e-2)],
+                         [(0.01, None), (0.005, None), (0.01, 1.3e-2)],
                          ids=["quasi_steady", "two_steps_per_imu_sample", "current_state"])
 def test_frames_step_the_model_as_its_step_function_does(
     physics_step_s: float, motor_inductance_h: float | None
 ) -> None:
     # The compiled frame loop, with the forcing table and the wind worked out inside it,
-    # against BoatModel.step with Environment.forcing one step at a time; 10 mH makes the
+    # against BoatModel.step with Environment.forcing one step at a time; 13 mH makes the
     # 10 ms step resolve the motor's L/R, so the current is then a state. A noiseless IMU
     # shows which step's truth each sample read.
     config = load_boat_config()
@@ -200,6 +200,10 @@ def test_frames_step_the_model_as_its_step_function_does(
     config = replace(config, sim=replace(config.sim, physics_step_s=physics_step_s), imu=quiet)
     if motor_inductance_h is not None:
         config = replace(config, motor=replace(config.motor, inductance_h=motor_inductance_h))
+    # An ideal pack (no resistance, too large to drain), so the world's supply is the
+    # model's own; tests/test_sitl_battery.py checks the world against a real pack.
+    config = replace(config, battery=replace(config.battery, internal_resistance_ohm=0.0,
+                                             capacity_mah=1e15))
     step_usec = config.physics_step_usec
     rough = replace(ROUGH, current_variation_mps=0.1, current_variation_period_s=5.0)
     world, spare = (World(config, HOME, seed=4, environment=rough) for _ in range(2))

@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from drivers.can import BusConfig, CanBus, CanNode, DroneCanSettings, NodeIdentity, open_dronecan
 from drivers.fc import FcConnection, FcSettings, FcSource
-from drivers.hil import HIL_GPS, HIL_SENSOR, RPM
+from drivers.hil import BATTERY_STATUS, HIL_GPS, HIL_SENSOR, RPM
 from drivers.hil_link import HilSink, HilSource
 from drivers.links import Faults, LoopbackLink
 from drivers.mavlink import Encoder
@@ -89,7 +89,7 @@ def _hil_honest() -> list[tuple[Any, dict[str, int]]]:
     for _ in range(100):  # 3 s
         frame = world.advance(ActuatorCommand(0, 0, 0, 0), 30_000)
         counts = {"imu": len(frame.imu), "mag": len(frame.mag), "gps": len(frame.gps),
-                  "rpm": len(frame.rpm)}  # fmt: skip
+                  "rpm": len(frame.rpm), "battery": len(frame.battery)}  # fmt: skip
         items.append((frames.encode(frame), counts))
     return items
 
@@ -103,6 +103,8 @@ def _hil_hostile() -> list[Any]:
         enc.pack(HIL_SENSOR, (10**15, *([0.0] * 13), 0, 0)),
         enc.pack(HIL_GPS, (40_000, 0, 0, 0, 65535, 65535, 0, 0, 0, 0, 65535, 3, 9, 0, 0)),
         enc.pack(RPM, (nan, 0.0)),
+        # A battery report without a voltage (cell 0 UINT16_MAX) reads nothing of the pack.
+        enc.pack(BATTERY_STATUS, (-1, -1, 0x7FFF, *[65535] * 10, -1, 0, 1, 1, -1, *[0] * 8)),
         enc.pack(HIL_SENSOR, (50_000, 0, 0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0x007, 0)),
     ]
 
