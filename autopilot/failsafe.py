@@ -31,13 +31,26 @@ ArduPilot, clearing never switches the mode back; the operator does.
   estimator coasts on the gyro and reports its own health.
 - overrun: FS_OVERRUN_N control ticks in a row overran: safe outputs
   (throttle 0, nozzle 0, bucket 0) and HOLD, until a tick keeps its deadline.
+- battery: ArduPilot's two levels, checked only while armed. Low: the voltage
+  below BATT_LOW_VOLT for BATT_LOW_TIMER, or the charge left (BATT_CAPACITY less
+  the consumed) below BATT_LOW_MAH; BATT_FS_LOW_ACT acts: 0 nothing, 1 RTL (HOLD if
+  RTL is impossible), 2 HOLD. Critical: the same with BATT_CRT_VOLT, BATT_CRT_MAH
+  and BATT_FS_CRT_ACT. Each level acts once and says why; as in ArduPilot a
+  battery failsafe never clears (a pack does not recharge while afloat: its
+  voltage comes back as the current falls, which must not undo the action), and
+  a level already passed is not acted on again. A reboot starts them afresh.
 """
 
 from __future__ import annotations
 
+import math
+
 from autopilot.arming import GPS_FIX_3D, SensorWatch
+from autopilot.battery import BatteryReading
 from autopilot.modes import AUTO, HOLD, MANUAL_MODES, POSITION_MODES, RTL, ModeMachine, mode_name
 from autopilot.params import (
+    BATT_FS_HOLD,
+    BATT_FS_RTL,
     FS_ACTION_NOTHING,
     FS_ACTION_RTL,
     FS_GCS_CONTINUE_AUTO,
@@ -48,7 +61,9 @@ from autopilot.params import (
 from autopilot.types import NavState
 from drivers.samples import ActuatorCommand
 
-FAILSAFES = ("gcs", "gps", "position", "imu", "mag", "overrun")
+FAILSAFES = ("gcs", "gps", "position", "imu", "mag", "overrun", "battery")
+BATTERY_LOW = 1
+BATTERY_CRITICAL = 2
 
 
 class Failsafes:
@@ -60,6 +75,8 @@ class Failsafes:
         self._gcs_lost_usec: int | None = None  # when the ground station's loss began
         self._last_time_usec = 0
         self._overruns = 0
+        self.battery_level = 0  # 0 none, BATTERY_LOW, BATTERY_CRITICAL: the highest acted on
+        self._below_since: dict[str, int] = {}  # "LOW"/"CRT": when the voltage went below
 
     def note_gcs_heartbeat(self, time_usec: int, wall_s: float | None = None) -> None:
         self._gcs_usec = time_usec
@@ -86,6 +103,7 @@ class Failsafes:
         sensors: SensorWatch,
         time_usec: int,
         wall_s: float | None = None,
+        battery: BatteryReading | None = None,
     ) -> list[str]:
         """Check every failsafe, act on the machine, return the messages to send. `wall_s` is
         the host's monotonic clock, given only outside lockstep (see the module's doc)."""
@@ -168,6 +186,7 @@ class Failsafes:
         elif self.active["overrun"]:
             self.active["overrun"] = False
             out.append("Failsafe cleared: control loop on time")
+        out += self._battery(machine, nav, battery, time_usec)
         return out
 
     def _gcs_silent_s(self, time_usec: int, wall_s: float | None) -> float | None:
@@ -188,6 +207,62 @@ class Failsafes:
             return False
         return machine.mode != HOLD or bool(int(p["FS_OPTIONS"]) & FS_OPTION_ACTIVE_IN_HOLD)
 
+    def _battery(
+        self, machine: ModeMachine, nav: NavState | None, battery: BatteryReading | None,
+        time_usec: int,
+    ) -> list[str]:
+        """The battery failsafe's two levels (see the module doc); the messages of this tick."""
+        p = self._params
+        low = self._battery_cause("LOW", battery, time_usec)
+        critical = self._battery_cause("CRT", battery, time_usec)
+        if not machine.armed:
+            return []
+        level, cause, key = (
+            (BATTERY_CRITICAL, critical, "BATT_FS_CRT_ACT") if critical is not None
+            else (BATTERY_LOW, low, "BATT_FS_LOW_ACT")
+        )  # fmt: skip
+        if cause is None or level <= self.battery_level:
+            return []
+        self.battery_level = level
+        self.active["battery"] = True
+        action = int(p[key])
+        if action == BATT_FS_RTL:
+            done = self._rtl_or_hold(machine, nav)
+        elif action == BATT_FS_HOLD:
+            done = self._hold_if(machine, nav, True)
+        else:
+            done = f"no action ({key} {action}), staying in {mode_name(machine.mode)}"
+        name = "critical" if level == BATTERY_CRITICAL else "low"
+        return [f"Failsafe: battery {name} ({cause}), {done}"]
+
+    def _battery_cause(
+        self, level: str, battery: BatteryReading | None, time_usec: int
+    ) -> str | None:
+        """Why the battery is past `level` ("LOW" or "CRT") now, or None.
+
+        The voltage counts once it has stayed below its threshold for BATT_LOW_TIMER
+        (ArduPilot's timer, so a moment of sag under full throttle does not count); the
+        charge left counts at once.
+        """
+        p = self._params
+        volts_limit, mah_limit = p[f"BATT_{level}_VOLT"], p[f"BATT_{level}_MAH"]
+        timer_s = p["BATT_LOW_TIMER"]
+        if battery is None:
+            self._below_since.pop(level, None)
+            return None
+        volts = battery.voltage_v
+        if volts_limit > 0.0 and timer_s > 0.0 and volts < volts_limit:
+            since = self._below_since.setdefault(level, time_usec)
+            if time_usec - since >= timer_s * 1e6:
+                return f"{volts:.2f} V < BATT_{level}_VOLT {volts_limit:g} V for {timer_s:g} s"
+        else:
+            self._below_since.pop(level, None)
+        capacity, consumed = p["BATT_CAPACITY"], battery.consumed_mah
+        if mah_limit > 0.0 and capacity > 0.0 and not math.isnan(consumed):
+            left = capacity - consumed
+            if left < mah_limit:
+                return f"{left:.0f} mAh left < BATT_{level}_MAH {mah_limit:g} mAh"
+        return None
     def _gps_cause(self, sensors: SensorWatch, time_usec: int) -> str | None:
         gps_silent = sensors.silent_s("gps", time_usec)
         if gps_silent is not None and gps_silent > self._params["FS_GPS_TIMEOUT"]:
@@ -221,11 +296,15 @@ class Failsafes:
         if action == FS_ACTION_NOTHING:
             return f"no action (FS_ACTION {action}), staying in {mode_name(machine.mode)}"
         if action == FS_ACTION_RTL:
-            if machine.mode == RTL:
-                return "already in RTL"
-            before = mode_name(machine.mode)
-            refused = machine.set_mode(RTL, nav)
-            if refused is None:
-                return f"{before} -> RTL"
-            return f"RTL refused ({refused}), {self._hold_if(machine, nav, True)}"
+            return self._rtl_or_hold(machine, nav)
         return self._hold_if(machine, nav, True)
+
+    def _rtl_or_hold(self, machine: ModeMachine, nav: NavState | None) -> str:
+        """Switch to RTL, or HOLD when RTL is refused; what was done."""
+        if machine.mode == RTL:
+            return "already in RTL"
+        before = mode_name(machine.mode)
+        refused = machine.set_mode(RTL, nav)
+        if refused is None:
+            return f"{before} -> RTL"
+        return f"RTL refused ({refused}), {self._hold_if(machine, nav, True)}"

@@ -33,6 +33,7 @@ class ParamSpec:
     description: str
     integral: bool = False
     values: Mapping[int, str] | None = None  # an enumeration: value -> meaning
+    bits: Mapping[int, str] | None = None  # a bitmask: bit number -> meaning
 
     def __post_init__(self) -> None:
         if len(self.name) > 16 or not self.name.isupper():
@@ -45,6 +46,10 @@ class ParamSpec:
             or self.default not in self.values
         ):
             raise ValueError(f"{self.name}: an enumeration's range is its values, its default one")
+        if self.bits is not None and (
+            not self.integral or self.lo != 0 or self.hi != sum(1 << bit for bit in self.bits)
+        ):
+            raise ValueError(f"{self.name}: a bitmask ranges over the sums of its bits")
 
     @property
     def read_only(self) -> bool:
@@ -91,6 +96,14 @@ ROVER_MODE_VALUES = {
 COMPASS_OFS_NAMES = ("COMPASS_OFS_X", "COMPASS_OFS_Y", "COMPASS_OFS_Z")
 INS_ACCOFFS_NAMES = ("INS_ACCOFFS_X", "INS_ACCOFFS_Y", "INS_ACCOFFS_Z")
 MILLIGAUSS_PER_GAUSS = 1000.0
+# BATT_FS_LOW_ACT and BATT_FS_CRT_ACT, as ArduPilot Rover numbers them.
+BATT_FS_NONE = 0
+BATT_FS_RTL = 1
+BATT_FS_HOLD = 2
+# GCS_PID_MASK bits, as ArduPilot Rover numbers them: its steering loop is our heading
+# loop (the nozzle), its throttle loop our speed loop.
+GCS_PID_STEERING = 1
+GCS_PID_THROTTLE = 2
 
 
 def _p(
@@ -105,6 +118,17 @@ def _p(
 ) -> ParamSpec:
     integral = integral or values is not None
     return ParamSpec(name, default, lo, hi, unit, description, integral, values)
+
+
+def _bitmask(name: str, default: int, description: str, bits: Mapping[int, str]) -> ParamSpec:
+    """A bitmask: 0 .. the sum of its bits, each bit's meaning in the description."""
+    meanings = ", ".join(f"{1 << bit} {meaning}" for bit, meaning in bits.items())
+    described = f"{description} (add): {meanings}"
+    hi = sum(1 << bit for bit in bits)
+    return ParamSpec(name, default, 0, hi, "", described, integral=True, bits=bits)
+
+
+_BATT_ACTIONS = {BATT_FS_NONE: "None", BATT_FS_RTL: "RTL", BATT_FS_HOLD: "Hold"}
 
 
 def _enum(name: str, default: int, description: str, values: Mapping[int, str]) -> ParamSpec:
@@ -471,6 +495,28 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         )
         for name, axis in zip(INS_ACCOFFS_NAMES, "xyz", strict=True)
     ),
+    # The battery (ArduPilot's BATT_ names, meanings and units; our pack's defaults) and
+    # what the ground station is shown.
+    _p("BATT_CAPACITY", 5000, 0, 500_000, "mAh", "Battery capacity when full (0: unknown)",
+       integral=True),
+    _p("BATT_LOW_VOLT", 10.5, 0.0, 1000.0, "V",
+       "Battery voltage below which, for BATT_LOW_TIMER, the low-battery failsafe acts "
+       "(0 disables)"),
+    _p("BATT_LOW_MAH", 1000, 0, 500_000, "mAh",
+       "Charge left (BATT_CAPACITY minus consumed) below which the low-battery failsafe acts "
+       "(0 disables)", integral=True),
+    _enum("BATT_FS_LOW_ACT", BATT_FS_RTL, "Low-battery failsafe action", _BATT_ACTIONS),
+    _p("BATT_CRT_VOLT", 10.0, 0.0, 1000.0, "V",
+       "Battery voltage below which, for BATT_LOW_TIMER, the critical-battery failsafe acts "
+       "(0 disables)"),
+    _p("BATT_CRT_MAH", 250, 0, 500_000, "mAh",
+       "Charge left below which the critical-battery failsafe acts (0 disables)", integral=True),
+    _enum("BATT_FS_CRT_ACT", BATT_FS_HOLD, "Critical-battery failsafe action", _BATT_ACTIONS),
+    _p("BATT_LOW_TIMER", 10, 0, 120, "s",
+       "How long the voltage must stay below BATT_LOW_VOLT or BATT_CRT_VOLT (0 disables the "
+       "voltage failsafes)", integral=True),
+    _bitmask("GCS_PID_MASK", 0, "Loops reported in PID_TUNING",
+             {0: "Steering", 1: "Throttle"}),
 )
 
 

@@ -1,7 +1,10 @@
 """The vehicle: estimator, modes, guidance, loops and failsafes behind one face.
 
 `Vehicle` is the pure core the shell drives. Samples go in through `on_imu`,
-`on_gps`, `on_mag`, `on_heading` and `on_rpm`; `tick(time_usec)` is one control cycle and
+`on_gps`, `on_mag`, `on_heading`, `on_rpm`, `on_battery` and `on_esc` (the last two for
+the battery failsafe and the ground station only: no control loop reads them, so
+an ESC report arriving at a time no frame fixes cannot change a lockstep run);
+`tick(time_usec)` is one control cycle and
 returns the actuator command; the ground-station layer reaches it through the
 `VehicleApi` methods and reads `snapshot()`. Messages for the operator
 (refusals, failsafes, rejected samples) collect in `messages`, which the shell
@@ -25,17 +28,21 @@ import math
 from dataclasses import dataclass
 
 from autopilot.arming import SensorWatch, arming_refusal, request_arm
+from autopilot.battery import BatteryWatch, remaining_pct
+from autopilot.control.loops import LoopTerms
 from autopilot.estimation import Estimator, EstimatorConfig
-from autopilot.failsafe import Failsafes
+from autopilot.failsafe import BATTERY_CRITICAL, BATTERY_LOW, Failsafes
 from autopilot.gcs.vehicle_api import (
     MAV_STATE_ACTIVE,
     MAV_STATE_CRITICAL,
     MAV_STATE_STANDBY,
+    NavReport,
     VehicleSnapshot,
 )
 from autopilot.guidance.events import CurrentItemChanged, MissionComplete, WaypointReached
 from autopilot.guidance.navigator import Task
 from autopilot.mission_items import MissionItem
+from autopilot.mode_numbers import GUIDED, RTL, SMART_RTL
 from autopilot.modes import AUTO, HOLD, ManualInput, ModeMachine, VehicleOutput, mode_name
 from autopilot.params import (
     COMPASS_OFS_NAMES,
@@ -48,6 +55,8 @@ from autopilot.types import NavState
 from drivers.geo import LocalFrame
 from drivers.samples import (
     ActuatorCommand,
+    BatterySample,
+    EscTelemetry,
     GpsFix,
     HeadingSample,
     ImuSample,
@@ -65,6 +74,10 @@ SEVERITY_INFO = 6
 RPM_FRESH_S = 0.5  # an RPM sample older than this is not fed to the RPM loop
 SERVO_NEUTRAL_US = 1500
 SERVO_SPAN_US = 500
+# MAV_BATTERY_CHARGE_STATE: what BATTERY_STATUS says of the pack.
+CHARGE_STATE_OK = 1
+CHARGE_STATE_LOW = 2
+CHARGE_STATE_CRITICAL = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +93,7 @@ class Vehicle:
         self.estimator = Estimator(estimator_config)
         self.sensors = SensorWatch()
         self.failsafes = Failsafes(params)
+        self.battery = BatteryWatch()
         self.machine: ModeMachine | None = None
         self.messages: list[Message] = []
         self.rejected: dict[str, int] = {}
@@ -158,6 +172,17 @@ class Vehicle:
             self.rejected["rpm"] = self.rejected.get("rpm", 0) + 1
             self._say_once("rpm", f"RPM sample rejected: {sample.rpm}")
 
+    def on_battery(self, sample: BatterySample) -> None:
+        self._refused_if("battery", self.battery.on_battery(sample))
+
+    def on_esc(self, sample: EscTelemetry) -> None:
+        self._refused_if("esc", self.battery.on_esc(sample))
+
+    def _refused_if(self, sensor: str, reason: str | None) -> None:
+        if reason is not None:
+            self.rejected[sensor] = self.rejected.get(sensor, 0) + 1
+            self._say_once(sensor, f"{sensor.capitalize()} sample rejected: {reason}")
+
     def _valid(self, sensor: str, remark: str | None) -> bool:
         """Whether the sample was valid (fresh, finite), reporting each kind of remark once.
 
@@ -201,14 +226,20 @@ class Vehicle:
             return self.command
         nav = self.nav()
         self._read_rc(machine, nav, time_usec)
-        for text in self.failsafes.update(machine, nav, self.sensors, time_usec, self._wall_s):
+        battery = self.battery.reading(time_usec)
+        failsafe_texts = self.failsafes.update(
+            machine, nav, self.sensors, time_usec, self._wall_s, battery
+        )
+        for text in failsafe_texts:
             self.say(SEVERITY_CRITICAL, text)
         rpm = self._rpm
         fresh_rpm = (
             rpm.rpm if rpm is not None and time_usec - rpm.time_usec <= RPM_FRESH_S * 1e6 else None
         )
+        task = machine.navigator.task
         output = machine.update(nav, fresh_rpm, time_usec)
         self.output = output
+        self._say_arrival(machine, task)
         for event in output.events:
             if isinstance(event, WaypointReached):
                 self.say(SEVERITY_INFO, f"Reached waypoint #{event.seq}")
@@ -240,6 +271,17 @@ class Vehicle:
             self.say(SEVERITY_INFO, f"Mode {mode_name(mode)} (RC switch position {position})")
         else:
             self.say(SEVERITY_WARNING, f"RC switch position {position}: {reason}")
+    def _say_arrival(self, machine: ModeMachine, task_before: Task) -> None:
+        """A guided target or home reached: guidance turns its leg into a loiter (or a hold)
+        within the tick, which is the arrival (a mode change happens between ticks)."""
+        task = machine.navigator.task
+        if task is task_before or task not in (Task.LOITER, Task.HOLD):
+            return
+        if task_before is Task.GOTO and machine.mode == GUIDED:
+            self.say(SEVERITY_INFO, "Reached destination")
+        elif task_before is Task.RTL and machine.mode in (RTL, SMART_RTL):
+            then = "loitering" if task is Task.LOITER else "holding"
+            self.say(SEVERITY_INFO, f"Reached home, {then}")
 
     def take_events(self) -> tuple[object, ...]:
         """Guidance events of the last tick (waypoint reached, current item, complete)."""
@@ -447,6 +489,7 @@ class Vehicle:
         self.estimator = Estimator(self._estimator_config)
         self.sensors = SensorWatch()
         self.failsafes = Failsafes(self.params)
+        self.battery = BatteryWatch()
         if self.machine is not None:
             self.machine.controllers.close()
         self.machine = None
@@ -481,6 +524,14 @@ class Vehicle:
         prearm_ok = machine is not None and (
             not self.params["ARMING_CHECK"] or self._arming_refusal_now(machine, nav) is None
         )
+        battery = self.battery.reading(now)
+        battery_level = self.failsafes.battery_level
+        charge_state = (
+            CHARGE_STATE_CRITICAL if battery_level == BATTERY_CRITICAL
+            else CHARGE_STATE_LOW if battery_level == BATTERY_LOW
+            else CHARGE_STATE_OK if battery is not None else 0
+        )  # fmt: skip
+        mission = machine.navigator.mission if machine is not None else None
         return VehicleSnapshot(
             time_boot_ms=now // 1000,
             armed=armed,
@@ -523,7 +574,56 @@ class Vehicle:
             mission_current=self._mission_current,
             mission_count=len(self._mission),
             load_permille=0,
+            battery_voltage_v=battery.voltage_v if battery is not None else math.nan,
+            battery_current_a=battery.current_a if battery is not None else math.nan,
+            battery_remaining_pct=remaining_pct(battery, self.params["BATT_CAPACITY"]),
+            battery_consumed_mah=battery.consumed_mah if battery is not None else math.nan,
+            battery_present=self.battery.monitor is not None or bool(self.battery.escs),
+            battery_healthy=battery is not None and battery_level == 0,
+            battery_charge_state=charge_state,
+            escs=tuple(self.battery.fresh_escs(now)),
+            mission_done=mission is not None and mission.done,
+            nav=self._nav_report(machine, nav),
+            pid_mask=int(self.params["GCS_PID_MASK"]),
+            pid_speed=self._loop_terms(machine, "speed"),
+            pid_heading=self._loop_terms(machine, "heading"),
         )
+
+    def _nav_report(self, machine: ModeMachine | None, nav: NavState | None) -> NavReport | None:
+        """What NAV_CONTROLLER_OUTPUT and POSITION_TARGET_GLOBAL_INT show, while guidance
+        follows a leg or holds a target point (and the boat is armed to follow it)."""
+        output = self.output
+        if machine is None or nav is None or not machine.armed or output is None:
+            return None
+        guidance = output.guidance
+        if guidance is None or guidance.target_ne is None or output.setpoint is None:
+            return None
+        north, east = guidance.target_ne
+        lat, lon, _ = machine.navigator.frame.to_geodetic(north, east)
+        setpoint = output.setpoint
+        desired = setpoint.yaw_rad
+        terms = machine.controllers.speed_terms
+        return NavReport(
+            nav_bearing_rad=desired if desired is not None else nav.yaw_rad,
+            target_bearing_rad=math.atan2(east - nav.east_m, north - nav.north_m),
+            wp_distance_m=guidance.distance_m if guidance.distance_m is not None else math.nan,
+            cross_track_m=guidance.cross_track_m if guidance.cross_track_m is not None else 0.0,
+            speed_error_mps=terms.desired - terms.achieved,
+            target_lat_deg=lat,
+            target_lon_deg=lon,
+        )
+
+    def _loop_terms(self, machine: ModeMachine | None, loop: str) -> LoopTerms | None:
+        """The loop's last step while it runs (armed, automatic, not idle), for PID_TUNING."""
+        output = self.output
+        if machine is None or not machine.armed or output is None or output.setpoint is None:
+            return None
+        if output.setpoint.idle:
+            return None
+        if loop == "speed":
+            return machine.controllers.speed_terms
+        steering = output.setpoint.yaw_rad is not None
+        return machine.controllers.heading_terms if steering else None
 
     def _arming_refusal_now(self, machine: ModeMachine, nav: NavState | None) -> str | None:
         return arming_refusal(

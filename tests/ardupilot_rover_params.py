@@ -37,6 +37,16 @@ ROVER_MODES = {
     0: "Manual", 1: "Acro", 3: "Steering", 4: "Hold", 5: "Loiter", 6: "Follow", 7: "Simple",
     8: "Dock", 9: "Circle", 10: "Auto", 11: "RTL", 12: "SmartRTL", 15: "Guided",
 }  # fmt: skip
+# The battery monitor's parameters (BATT_*) were read at ArduPilot master, commit
+# 0134d01ac18cd1ff7a4f61515424cdfc63c4c0b2: the ones shared here (CAPACITY, LOW_TIMER,
+# LOW_VOLT, LOW_MAH, CRT_VOLT, CRT_MAH, FS_LOW_ACT, FS_CRT_ACT) have kept their names,
+# units and Rover values since 4.0. GCS_PID_MASK's Rover bits at master, commit
+# 00dff1258d5ba71ae07b14111422f35ff3f2e390 (Rover/Parameters.cpp).
+BATT_CPP = "libraries/AP_BattMonitor/AP_BattMonitor_Params.cpp, ArduPilot master (0134d01ac18c)"
+ROVER_MASTER = "Rover/Parameters.cpp, ArduPilot master (00dff1258d5b)"
+BATT_ROVER_ACTIONS = {
+    0: "None", 1: "RTL", 2: "Hold", 3: "SmartRTL", 4: "SmartRTL or Hold", 5: "Terminate"
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -46,6 +56,7 @@ class ArduPilotParam:
     hi: float | None
     values: dict[int, str] | None  # @Values (ARMING_CHECK: its bitmask read as values)
     source: str
+    bitmask: dict[int, str] | None = None  # @Bitmask: bit number -> meaning
 
 
 DEFINITIONS: dict[str, ArduPilotParam] = {
@@ -141,6 +152,24 @@ DEFINITIONS: dict[str, ArduPilotParam] = {
         for axis in "XYZ"
     },
     **{f"INS_ACCOFFS_{axis}": ArduPilotParam("m/s/s", -3.5, 3.5, None, INS_CPP) for axis in "XYZ"},
+    "BATT_CAPACITY": ArduPilotParam("mAh", None, None, None, BATT_CPP),
+    "BATT_LOW_TIMER": ArduPilotParam("s", 0, 120, None, BATT_CPP),
+    "BATT_LOW_VOLT": ArduPilotParam("V", None, None, None, BATT_CPP),
+    "BATT_LOW_MAH": ArduPilotParam("mAh", None, None, None, BATT_CPP),
+    "BATT_CRT_VOLT": ArduPilotParam("V", None, None, None, BATT_CPP),
+    "BATT_CRT_MAH": ArduPilotParam("mAh", None, None, None, BATT_CPP),
+    "BATT_FS_LOW_ACT": ArduPilotParam("", None, None, BATT_ROVER_ACTIONS, BATT_CPP),
+    "BATT_FS_CRT_ACT": ArduPilotParam("", None, None, BATT_ROVER_ACTIONS, BATT_CPP),
+    "GCS_PID_MASK": ArduPilotParam(
+        "",
+        None,
+        None,
+        {0: "None", 1: "Steering", 2: "Throttle", 4: "Pitch", 8: "Left Wheel",
+         16: "Right Wheel", 32: "Sailboat Heel", 64: "Velocity North", 128: "Velocity East"},
+        ROVER_MASTER,
+        bitmask={0: "Steering", 1: "Throttle", 2: "Pitch", 3: "Left Wheel", 4: "Right Wheel",
+                 5: "Sailboat Heel", 6: "Velocity North", 7: "Velocity East"},
+    ),
 }
 
 # Every Rover 4.6.3 parameter under the prefixes we use, and the vehicle's own top-level and
@@ -174,11 +203,21 @@ NAMES: frozenset[str] = frozenset(
         "COMPASS_DEV_ID", "COMPASS_DEV_ID2", "COMPASS_DEV_ID3", "COMPASS_USE",
         "COMPASS_OFS_X", "COMPASS_OFS_Y", "COMPASS_OFS_Z",
         "INS_ACCOFFS_X", "INS_ACCOFFS_Y", "INS_ACCOFFS_Z",
+        # libraries/AP_BattMonitor (BATT_, the first battery): AP_BattMonitor_Params.cpp and
+        # the analog, sum and SMBus backends' groups
+        "BATT_MONITOR", "BATT_CAPACITY", "BATT_WATT_MAX", "BATT_SERIAL_NUM", "BATT_LOW_TIMER",
+        "BATT_FS_VOLTSRC", "BATT_LOW_VOLT", "BATT_LOW_MAH", "BATT_CRT_VOLT", "BATT_CRT_MAH",
+        "BATT_FS_LOW_ACT", "BATT_FS_CRT_ACT", "BATT_ARM_VOLT", "BATT_ARM_MAH", "BATT_OPTIONS",
+        "BATT_ESC_INDEX", "BATT_CRT_TIMER", "BATT_VOLT_PIN", "BATT_CURR_PIN", "BATT_VOLT_MULT",
+        "BATT_AMP_PERVLT", "BATT_AMP_OFFSET", "BATT_VLT_OFFSET", "BATT_SUM_MASK",
+        "BATT_I2C_BUS", "BATT_I2C_ADDR", "BATT_MAX_VOLT", "BATT_MAX_AMPS", "BATT_SHUNT",
+        # GCS_ (Rover/Parameters.cpp: GCS_PID_MASK, above)
     }
 )  # fmt: skip
 
 # The prefixes above are covered name by name; these have no Rover 4.6.3 parameter at all.
 COVERED_PREFIXES = frozenset(
-    {"SYSID_", "CRUISE_", "FS_", "LOIT_", "MIS_", "WP_", "ARMING_", "RTL_", "SPEED_", "TURN_"}
-)
+    {"SYSID_", "CRUISE_", "FS_", "LOIT_", "MIS_", "WP_", "ARMING_", "RTL_", "SPEED_", "TURN_",
+     "BATT_", "GCS_"}
+)  # fmt: skip
 OUR_PREFIXES = frozenset({"SPD_", "HDG_", "CTRL_", "RPM_", "NOZZLE_", "STEER_"})

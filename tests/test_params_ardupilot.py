@@ -52,6 +52,16 @@ def test_a_shared_name_has_ardupilots_unit_range_and_values(spec: ParamSpec) -> 
         assert spec.lo >= theirs.lo, f"{spec.name}: ours goes below ArduPilot's range"
     if theirs.hi is not None:
         assert spec.hi <= theirs.hi, f"{spec.name}: ours goes above ArduPilot's range"
+    if theirs.bitmask is not None:
+        # A bitmask: each bit we take means what it means to ArduPilot.
+        assert spec.bits is not None, f"{spec.name}: ArduPilot's is a bitmask, name our bits"
+        for bit, meaning in spec.bits.items():
+            assert theirs.bitmask.get(bit) == meaning, (
+                f"{spec.name} bit {bit} is {meaning!r} here, {theirs.bitmask.get(bit)!r} there"
+            )
+        assert spec.integral and spec.values is None
+        return
+    assert spec.bits is None, f"{spec.name}: ArduPilot's is no bitmask"
     if theirs.values is None:
         assert spec.values is None, f"{spec.name}: ArduPilot gives it no value list"
         return
@@ -65,7 +75,18 @@ def test_a_shared_name_has_ardupilots_unit_range_and_values(spec: ParamSpec) -> 
 
 
 def test_the_table_cites_its_source_for_every_definition() -> None:
-    assert all("Rover-4.6.3" in d.source or "AP_Arming" in d.source for d in DEFINITIONS.values())
+    assert all(
+        "Rover-4.6.3" in d.source or "AP_Arming" in d.source or "master (" in d.source
+        for d in DEFINITIONS.values()
+    )
+
+
+def test_battery_failsafe_actions_are_rovers() -> None:
+    """The issue's FS_BATT_* names are ArduPilot's before 3.x; Rover's now are BATT_*."""
+    for name in ("BATT_FS_LOW_ACT", "BATT_FS_CRT_ACT"):
+        assert Params().spec(name).values == {0: "None", 1: "RTL", 2: "Hold"}
+    assert all(name not in Params() for name in ("FS_BATT_VOLTAGE", "FS_BATT_MAH"))
+    assert Params().spec("GCS_PID_MASK").bits == {0: "Steering", 1: "Throttle"}
 
 
 def test_read_only_facts_refuse_any_other_value() -> None:

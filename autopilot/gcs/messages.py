@@ -3,7 +3,12 @@
 Unknown values are sent the way MAVLink marks them unknown (UINT16_MAX, -1, 0
 position), never as a made-up number. SYS_STATUS claims only sensors the boat
 has: gyro, accelerometer, magnetometer, GPS, the estimator (AHRS), the battery
-monitor when it reports a voltage, and the pre-arm check.
+monitor once one has reported, and the pre-arm check; no geofence (there is none,
+and MAVProxy reads a claimed, unhealthy one as a fence breach).
+
+A builder returns None when it has nothing true to say (no home yet, no leg
+followed); PID_TUNING is the one message sent several times at once, one per loop
+GCS_PID_MASK selects, so its builder returns a list (`MULTI_BUILDERS`).
 """
 
 from __future__ import annotations
@@ -13,12 +18,25 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from autopilot.control.loops import LoopTerms
 from autopilot.gcs.identity import heartbeat
 from autopilot.gcs.vehicle_api import VehicleSnapshot
-from autopilot.mode_numbers import AUTO
+from autopilot.mode_numbers import AUTO, GUIDED
+from autopilot.params import GCS_PID_STEERING, GCS_PID_THROTTLE
 
 UINT16_MAX = 65535
 INT16_MAX = 32767
+INT32_MAX = 2**31 - 1
+# MISSION_CURRENT mission_mode: in a mode that flies the mission, or suspended.
+MISSION_MODE_IN_MISSION = 1
+MISSION_MODE_SUSPENDED = 2
+# POSITION_TARGET_GLOBAL_INT type_mask: only the position is meant (as ArduPilot Rover).
+_POSITION_ONLY = (
+    mav.POSITION_TARGET_TYPEMASK_VX_IGNORE | mav.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_VZ_IGNORE | mav.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_AY_IGNORE | mav.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_YAW_IGNORE | mav.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)  # fmt: skip
 
 _SENSOR_BITS = {
     "gyro": mav.MAV_SYS_STATUS_SENSOR_3D_GYRO,
@@ -42,6 +60,7 @@ _EKF_POSITION_FLAGS = (
 )
 
 Builder = Callable[[VehicleSnapshot, int], "mav.MAVLink_message | None"]
+MultiBuilder = Callable[[VehicleSnapshot, int], "list[mav.MAVLink_message]"]
 
 
 def _deg_e7(value: float) -> int:
@@ -72,9 +91,10 @@ def sys_status(s: VehicleSnapshot, _boot_ms: int) -> mav.MAVLink_sys_status_mess
         "prearm": s.prearm_ok,
     }
     health = sum(bit for key, bit in _SENSOR_BITS.items() if healthy_flags[key])
-    if math.isfinite(s.battery_voltage_v):
+    if s.battery_present:
         present |= mav.MAV_SYS_STATUS_SENSOR_BATTERY
-        health |= mav.MAV_SYS_STATUS_SENSOR_BATTERY
+        if s.battery_healthy:
+            health |= mav.MAV_SYS_STATUS_SENSOR_BATTERY
     return mav.MAVLink_sys_status_message(
         onboard_control_sensors_present=present,
         onboard_control_sensors_enabled=present,
@@ -145,21 +165,30 @@ def servo_output_raw(s: VehicleSnapshot, boot_ms: int) -> mav.MAVLink_servo_outp
 
 
 def mission_current(s: VehicleSnapshot, _boot_ms: int) -> mav.MAVLink_mission_current_message:
-    # total excludes home, as MAVLink asks of autopilots that store home as item 0.
+    """The current item (mission sequence: item 0 is home) and the mission's state.
+
+    `total` excludes home, as MAVLink asks of autopilots that store home as item 0, so
+    `seq == total` on the last item. The state, as ArduPilot reports it: no mission
+    (home alone), not started, active (AUTO flies it), paused (stopped part way, out
+    of AUTO), complete; `mission_mode` 1 in AUTO, 2 (suspended) in any other mode.
+    """
     total = max(0, s.mission_count - 1) if s.mission_count else UINT16_MAX
     if s.mission_count <= 1:
         state = mav.MISSION_STATE_NO_MISSION
+    elif s.mission_done:
+        state = mav.MISSION_STATE_COMPLETE
     elif s.custom_mode == AUTO:
         state = mav.MISSION_STATE_ACTIVE
     else:
         state = (
             mav.MISSION_STATE_NOT_STARTED if s.mission_current <= 1 else mav.MISSION_STATE_PAUSED
         )
+    in_mission = s.custom_mode == AUTO
     return mav.MAVLink_mission_current_message(
         seq=max(0, s.mission_current),
         total=total,
         mission_state=state,
-        mission_mode=1 if s.custom_mode == AUTO else 0,
+        mission_mode=MISSION_MODE_IN_MISSION if in_mission else MISSION_MODE_SUSPENDED,
     )
 
 
@@ -176,6 +205,9 @@ def vfr_hud(s: VehicleSnapshot, _boot_ms: int) -> mav.MAVLink_vfr_hud_message:
 
 
 def battery_status(s: VehicleSnapshot, _boot_ms: int) -> mav.MAVLink_battery_status_message:
+    """The pack as the vehicle reads it (its monitor, else its ESCs): sent before any reading
+    too, with every value unknown, because QGroundControl re-requests its streams when
+    BATTERY_STATUS stops."""
     voltages = [UINT16_MAX] * 10
     # Cell voltages are not measured: the pack voltage goes in cell 0, as MAVLink asks.
     voltages[0] = _clamp_int(s.battery_voltage_v * 1000.0, 0, UINT16_MAX - 1, UINT16_MAX)
@@ -186,9 +218,14 @@ def battery_status(s: VehicleSnapshot, _boot_ms: int) -> mav.MAVLink_battery_sta
         temperature=INT16_MAX,
         voltages=voltages,
         current_battery=_clamp_int(s.battery_current_a * 100.0, -1, INT16_MAX, -1),
-        current_consumed=-1,
+        current_consumed=_clamp_int(s.battery_consumed_mah, -1, INT32_MAX, -1),
         energy_consumed=-1,
         battery_remaining=max(-1, min(100, s.battery_remaining_pct)),
+        time_remaining=0,
+        charge_state=s.battery_charge_state,
+        voltages_ext=[0, 0, 0, 0],
+        mode=mav.MAV_BATTERY_MODE_UNKNOWN,
+        fault_bitmask=0,
     )
 
 
@@ -196,6 +233,89 @@ def battery_status(s: VehicleSnapshot, _boot_ms: int) -> mav.MAVLink_battery_sta
 # hears none for 10 s (APMFirmwarePlugin::adjustIncomingMavlinkMessage), so it streams from
 # the start, with an unknown position (INT32_MAX: 214.7 deg, no valid coordinate to draw).
 HOME_UNKNOWN_E7 = 2**31 - 1
+def esc_telemetry_1_to_4(
+    s: VehicleSnapshot, _boot_ms: int
+) -> mav.MAVLink_esc_telemetry_1_to_4_message | None:
+    """ESCs 0..3 as they last reported (DroneCAN esc.Status); None until one has."""
+    if not s.escs:
+        return None
+    temperature, voltage, current, total, rpm, count = ([0] * 4 for _ in range(6))
+    for esc in s.escs:
+        i = esc.index
+        temperature[i] = _clamp_int(esc.temperature_c, 0, 255, 0)
+        voltage[i] = _clamp_int(esc.voltage_v * 100.0, 0, UINT16_MAX, 0)
+        current[i] = _clamp_int(esc.current_a * 100.0, 0, UINT16_MAX, 0)
+        total[i] = _clamp_int(esc.consumed_mah, 0, UINT16_MAX, 0)
+        rpm[i] = _clamp_int(esc.rpm, 0, UINT16_MAX, 0)
+        count[i] = esc.count & 0xFFFF
+    return mav.MAVLink_esc_telemetry_1_to_4_message(temperature, voltage, current, total, rpm,
+                                                    count)
+
+
+def nav_controller_output(
+    s: VehicleSnapshot, _boot_ms: int
+) -> mav.MAVLink_nav_controller_output_message | None:
+    """Where guidance steers while it follows a leg or holds a point: the heading it asks
+    for, the bearing and distance to the target, the cross-track error (what Mission
+    Planner draws as the boat's bearing lines and its HUD)."""
+    nav = s.nav
+    if nav is None:
+        return None
+    return mav.MAVLink_nav_controller_output_message(
+        nav_roll=0.0,
+        nav_pitch=0.0,
+        nav_bearing=_deg_360(nav.nav_bearing_rad),
+        target_bearing=_deg_360(nav.target_bearing_rad),
+        wp_dist=_clamp_int(nav.wp_distance_m, 0, UINT16_MAX, 0),
+        alt_error=0.0,
+        aspd_error=nav.speed_error_mps,
+        xtrack_error=nav.cross_track_m,
+    )
+
+
+def position_target_global_int(
+    s: VehicleSnapshot, boot_ms: int
+) -> mav.MAVLink_position_target_global_int_message | None:
+    """The point GUIDED steers to (a go-to target, or where it holds), as ArduPilot sends."""
+    nav = s.nav
+    if nav is None or s.custom_mode != GUIDED:
+        return None
+    return mav.MAVLink_position_target_global_int_message(
+        time_boot_ms=boot_ms,
+        coordinate_frame=mav.MAV_FRAME_GLOBAL,
+        type_mask=_POSITION_ONLY,
+        lat_int=_deg_e7(nav.target_lat_deg),
+        lon_int=_deg_e7(nav.target_lon_deg),
+        alt=s.home_alt_m,
+        vx=0.0, vy=0.0, vz=0.0, afx=0.0, afy=0.0, afz=0.0, yaw=0.0, yaw_rate=0.0,
+    )  # fmt: skip
+
+
+def pid_tuning(s: VehicleSnapshot, _boot_ms: int) -> list[mav.MAVLink_message]:
+    """PID_TUNING for each loop GCS_PID_MASK selects while it runs, as ArduPilot Rover: the
+    heading loop (bit "Steering") on axis STEER, desired and achieved heading in degrees;
+    the speed loop (bit "Throttle") on axis ACCZ, Rover's axis for it, in m/s. FF, P, I
+    and D are the loop's output terms (nozzle fraction, throttle fraction)."""
+    out: list[mav.MAVLink_message] = []
+    if s.pid_mask & GCS_PID_STEERING and s.pid_heading is not None:
+        t = s.pid_heading
+        out.append(_pid(mav.PID_TUNING_STEER, t, math.degrees(t.desired),
+                        math.degrees(t.achieved)))
+    if s.pid_mask & GCS_PID_THROTTLE and s.pid_speed is not None:
+        t = s.pid_speed
+        out.append(_pid(mav.PID_TUNING_ACCZ, t, t.desired, t.achieved))
+    return out
+
+
+def _pid(axis: int, t: LoopTerms, desired: float, achieved: float) -> mav.MAVLink_message:
+    return mav.MAVLink_pid_tuning_message(axis, desired, achieved, t.ff, t.p, t.i, t.d, 0.0, 0.0)
+
+
+def _deg_360(angle_rad: float) -> int:
+    """A bearing in whole degrees 0..359, as ArduPilot fills NAV_CONTROLLER_OUTPUT."""
+    if not math.isfinite(angle_rad):
+        return 0
+    return round(math.degrees(angle_rad)) % 360
 
 
 def home_position(s: VehicleSnapshot, boot_ms: int) -> mav.MAVLink_home_position_message | None:
@@ -250,4 +370,10 @@ BUILDERS: dict[int, Builder] = {
     mav.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
     mav.MAVLINK_MSG_ID_HOME_POSITION: home_position,
     mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: ekf_status_report,
+    mav.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4: esc_telemetry_1_to_4,
+    mav.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: nav_controller_output,
+    mav.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: position_target_global_int,
+}
+MULTI_BUILDERS: dict[int, MultiBuilder] = {
+    mav.MAVLINK_MSG_ID_PID_TUNING: pid_tuning,
 }

@@ -15,7 +15,7 @@ from collections.abc import Iterable
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from autopilot.gcs.messages import BUILDERS
+from autopilot.gcs.messages import BUILDERS, MULTI_BUILDERS
 from autopilot.gcs.vehicle_api import VehicleSnapshot
 
 # Every default rate divides the fastest, so the messages due fall on the same ticks:
@@ -33,6 +33,10 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     mav.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
     mav.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
     mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
+    mav.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: 2.0,
+    mav.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 2.0,
+    mav.MAVLINK_MSG_ID_PID_TUNING: 10.0,  # only while GCS_PID_MASK selects a loop
+    mav.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4: 1.0,  # only once an ESC has reported
 }
 
 # REQUEST_DATA_STREAM groups, as ArduPilot Rover assigns our messages to them.
@@ -41,15 +45,18 @@ DATA_STREAMS: dict[int, tuple[int, ...]] = {
         mav.MAVLINK_MSG_ID_SYS_STATUS,
         mav.MAVLINK_MSG_ID_GPS_RAW_INT,
         mav.MAVLINK_MSG_ID_MISSION_CURRENT,
+        mav.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT,
+        mav.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT,
     ),
     mav.MAV_DATA_STREAM_RC_CHANNELS: (mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
     mav.MAV_DATA_STREAM_POSITION: (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
-    mav.MAV_DATA_STREAM_EXTRA1: (mav.MAVLINK_MSG_ID_ATTITUDE,),
+    mav.MAV_DATA_STREAM_EXTRA1: (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_PID_TUNING),
     mav.MAV_DATA_STREAM_EXTRA2: (mav.MAVLINK_MSG_ID_VFR_HUD,),
     mav.MAV_DATA_STREAM_EXTRA3: (
         mav.MAVLINK_MSG_ID_SYSTEM_TIME,
         mav.MAVLINK_MSG_ID_BATTERY_STATUS,
         mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+        mav.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4,
     ),
 }
 
@@ -179,24 +186,33 @@ class Telemetry:
         return self._boot_ms
 
     def build(self, msg_id: int, snapshot: VehicleSnapshot) -> mav.MAVLink_message | None:
-        """One streamed message now, or None when it has nothing true to say (home unset)."""
+        """One streamed message now, or None when it has nothing true to say (home unset);
+        of a message sent once per loop (PID_TUNING), the first."""
+        built = self.build_all(msg_id, snapshot)
+        return built[0] if built else None
+
+    def build_all(self, msg_id: int, snapshot: VehicleSnapshot) -> list[mav.MAVLink_message]:
+        """Every instance of a streamed message due now (none when it has nothing to say)."""
+        boot_ms = self.boot_ms(snapshot)
+        multi = MULTI_BUILDERS.get(msg_id)
+        if multi is not None:
+            return multi(snapshot, boot_ms)
         builder = BUILDERS.get(msg_id)
-        return None if builder is None else builder(snapshot, self.boot_ms(snapshot))
+        message = None if builder is None else builder(snapshot, boot_ms)
+        return [] if message is None else [message]
 
     def next_due(self) -> float:
         """When the next message of any link falls due."""
         return min((s.next_due() for s in self._schedules.values()), default=math.inf)
 
     def due(self, now: float, snapshot: VehicleSnapshot) -> dict[int, list[mav.MAVLink_message]]:
-        built: dict[int, mav.MAVLink_message | None] = {}
+        built: dict[int, list[mav.MAVLink_message]] = {}
         out: dict[int, list[mav.MAVLink_message]] = {}
         for link, schedule in self._schedules.items():
             messages = []
             for msg_id in schedule.due(now):
                 if msg_id not in built:
-                    built[msg_id] = self.build(msg_id, snapshot)
-                message = built[msg_id]
-                if message is not None:
-                    messages.append(message)
+                    built[msg_id] = self.build_all(msg_id, snapshot)
+                messages.extend(built[msg_id])
             out[link] = messages
         return out

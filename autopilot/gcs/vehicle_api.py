@@ -13,6 +13,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from autopilot.battery import EscState
+from autopilot.control.loops import LoopTerms
 from autopilot.mission_items import MissionItem
 
 # MAV_STATE values the vehicle reports as system_status.
@@ -22,6 +24,21 @@ MAV_STATE_ACTIVE = 4
 MAV_STATE_CRITICAL = 5
 
 NAN = math.nan
+
+
+@dataclass(slots=True)
+class NavReport:
+    """Guidance while it follows a leg or holds a target point (NAV_CONTROLLER_OUTPUT,
+    POSITION_TARGET_GLOBAL_INT). Bearings from north, clockwise; cross-track error
+    positive right of the leg, 0 with no leg (a target point held)."""
+
+    nav_bearing_rad: float  # the heading guidance asks for
+    target_bearing_rad: float  # from the boat to the target point
+    wp_distance_m: float
+    cross_track_m: float
+    speed_error_mps: float  # wanted minus achieved
+    target_lat_deg: float
+    target_lon_deg: float
 
 
 @dataclass(slots=True)  # a value, not frozen: ~50 fields, built on every telemetry tick
@@ -88,6 +105,16 @@ class VehicleSnapshot:
     mission_count: int = 0  # items including home at 0
     unix_time_usec: int = 0  # 0 when the vehicle has no wall-clock time (e.g. no GPS time)
     load_permille: int = 0
+    battery_consumed_mah: float = NAN
+    battery_present: bool = False  # a battery monitor or an ESC has reported
+    battery_healthy: bool = False  # a fresh reading, no battery failsafe
+    battery_charge_state: int = 0  # MAV_BATTERY_CHARGE_STATE (0 undefined)
+    escs: tuple[EscState, ...] = ()  # fresh ESC reports, by index
+    mission_done: bool = False  # the mission's last item was reached
+    nav: NavReport | None = None  # None while no leg or target is followed
+    pid_mask: int = 0  # GCS_PID_MASK
+    pid_speed: LoopTerms | None = None  # None while the loop does not run
+    pid_heading: LoopTerms | None = None
 
     @property
     def home_set(self) -> bool:
