@@ -338,8 +338,9 @@ def test_pid_tuning_reports_the_loops_gcs_pid_mask_selects() -> None:
     h, s = terms.heading_terms, terms.speed_terms
     assert steer.achieved == pytest.approx(math.degrees(h.achieved), abs=1.0)
     assert steer.desired == pytest.approx(math.degrees(h.desired), abs=1.0)
-    assert (speed.desired, speed.FF) == pytest.approx((s.desired, s.ff), abs=0.05)
-    assert speed.P == pytest.approx(s.p, abs=0.05) and speed.I == pytest.approx(s.i, abs=0.05)
+    for sent, term in ((speed.desired, s.desired), (speed.FF, s.ff), (speed.P, s.p),
+                       (speed.I, s.i)):  # fmt: skip
+        assert abs(sent - term) < 0.05
     assert abs(steer.P + steer.I + steer.D + steer.FF - h.output) < 0.2
 
 

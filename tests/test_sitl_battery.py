@@ -11,6 +11,7 @@ import pytest
 from drivers.hil import decode_frame
 from drivers.mavlink import Parser
 from drivers.samples import ActuatorCommand
+from drivers.tomlconfig import ConfigError
 from sitl.battery import Battery
 from sitl.cli import load_scenario
 from sitl.config import BatteryConfig, BoatConfig, load_boat_config
@@ -139,5 +140,5 @@ def test_a_scenario_replaces_only_the_battery_keys_it_gives(tmp_path, config: Bo
     assert pack.internal_resistance_ohm == config.battery.internal_resistance_ohm
     bad = tmp_path / "bad.toml"
     bad.write_text("[battery]\ncell_ocv_v = [4.2, 3.0]\n", encoding="utf-8")
-    with pytest.raises(Exception, match="battery.cell_ocv_v: must rise"):
+    with pytest.raises(ConfigError, match=r"battery\.cell_ocv_v: must rise"):
         load_scenario(bad)
