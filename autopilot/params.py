@@ -610,28 +610,80 @@ README_BEGIN = "<!-- parameters:begin (python -m autopilot.params --markdown) --
 README_END = "<!-- parameters:end -->"
 
 
+def check_assignments(assignments: Iterable[str]) -> str | None:
+    """The first NAME=VALUE that cannot be set (`NAME=VALUE: reason`), or None."""
+    params = Params()
+    for text in assignments:
+        name, sep, value = text.partition("=")
+        name = name.strip().upper()
+        if not sep or not name:
+            return f"{text}: expected NAME=VALUE"
+        try:
+            number = float(value)
+        except ValueError:
+            return f"{text}: {value!r} is not a number"
+        reason = params.set(name, number)
+        if reason is not None:
+            return f"{text}: {reason}"
+    return None
+
+
+class TableTargetError(Exception):
+    """A file the table cannot be written into; the message is one line."""
+
+
 def update_readme(path: str) -> None:
-    """Replace the table between the README's markers with the generated one."""
+    """Replace the table between the file's markers with the generated one.
+
+    Raises TableTargetError when the file cannot be read or written or has no markers.
+    """
     from pathlib import Path
 
-    readme = Path(path)
-    text = readme.read_text(encoding="utf-8")
+    target = Path(path)
+    try:
+        text = target.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise TableTargetError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TableTargetError(f"{path}: cannot read: {getattr(exc, 'strerror', exc)}") from None
+    if README_BEGIN not in text or README_END not in text:
+        raise TableTargetError(f"{path}: no table markers ({README_BEGIN} ... {README_END})")
     begin, end = text.index(README_BEGIN) + len(README_BEGIN), text.index(README_END)
-    readme.write_text(f"{text[:begin]}\n{markdown_table()}\n{text[end:]}", encoding="utf-8")
+    try:
+        target.write_text(f"{text[:begin]}\n{markdown_table()}\n{text[end:]}", encoding="utf-8")
+    except OSError as exc:
+        raise TableTargetError(f"{path}: cannot write: {exc.strerror}") from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """`python -m autopilot.params --markdown`: the README's parameter table."""
     import argparse
+    import sys
 
     parser = argparse.ArgumentParser(prog="python -m autopilot.params", description=main.__doc__)
     parser.add_argument("--markdown", action="store_true", help="print the table as Markdown")
     parser.add_argument(
-        "--update-readme", metavar="README.md", help="rewrite the table in this README"
-    )
+        "--update-readme", metavar="FILE.md",
+        help="rewrite the table between the markers of this file (README.md, docs/parameters.md)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--check", metavar="NAME=VALUE", nargs="+",
+        help="check values as `python -m autopilot --param` would take them, without starting "
+        "anything: exit 0 when all can be set, else 2 with the first reason",
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    if args.check:
+        reason = check_assignments(args.check)
+        if reason is not None:
+            print(f"{parser.prog}: error: {reason}", file=sys.stderr)
+            return 2
+        return 0
     if args.update_readme:
-        update_readme(args.update_readme)
+        try:
+            update_readme(args.update_readme)
+        except TableTargetError as exc:
+            print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+            return 2
     else:
         print(markdown_table())
     return 0

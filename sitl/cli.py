@@ -299,6 +299,10 @@ def main(argv: Sequence[str] | None = None, out: TextIO | None = None) -> int:
     except PeerSilent as exc:
         print(str(exc), file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        # A SIGINT the loop's handler did not take: before it was installed, or after the
+        # run, while the loop closed. Either way the user asked to stop: no traceback.
+        return 0
 
 
 async def _run(args: argparse.Namespace, out: TextIO) -> int:

@@ -28,9 +28,17 @@ def free_udp_port() -> int:
 
 
 class Process:
-    """A child process with its output in a file, stopped by SIGINT then SIGKILL."""
+    """A child process with its output in a file, stopped by SIGINT (or `sig`) then SIGKILL.
 
-    def __init__(self, name: str, args: Sequence[str], output: Path | None = None) -> None:
+    `own_group` starts it in a process group of its own, so a terminal's Ctrl-C (SIGINT
+    to the foreground group) reaches only the launcher, which then stops it with one
+    signal: a second one, arriving while the child shuts down, is what printed
+    KeyboardInterrupt tracebacks.
+    """
+
+    def __init__(
+        self, name: str, args: Sequence[str], output: Path | None = None, *, own_group: bool = False
+    ) -> None:
         self.name = name
         self.args = [sys.executable, *args]
         self.output_path = output
@@ -41,17 +49,18 @@ class Process:
             stdout=self._output if self._output is not None else None,
             stderr=subprocess.STDOUT if self._output is not None else None,
             env=env,
+            process_group=0 if own_group else None,
         )
 
     @property
     def returncode(self) -> int | None:
         return self.popen.poll()
 
-    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> int:
-        """Ask the process to stop (SIGINT), wait, kill it if it does not; its exit code."""
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S, sig: int = signal.SIGINT) -> int:
+        """Ask the process to stop (`sig`), wait, kill it if it does not; its exit code."""
         if self.popen.poll() is None:
             with contextlib.suppress(ProcessLookupError):
-                self.popen.send_signal(signal.SIGINT)
+                self.popen.send_signal(sig)
             try:
                 self.popen.wait(timeout_s)
             except subprocess.TimeoutExpired:

@@ -3,12 +3,18 @@
 Two processes, as a user would start them by hand: `python -m sitl` in real
 time (or `--speedup X`) sending HIL frames to `python -m autopilot`, whose
 ground-station link is `udpout:127.0.0.1:14550` by default, where
-QGroundControl and MAVProxy listen. Runs until Ctrl-C (or SIGTERM), then stops
-both and says how they ended.
+QGroundControl and MAVProxy listen. Runs until Ctrl-C (or SIGTERM, or the terminal
+closing), then stops both and says how they ended.
 
 The simulator starts once the autopilot listens on the HIL port: in real time the
 simulator sends whether or not anyone hears, and at a speed-up the frames of the
 autopilot's start-up (seconds of simulated time at 10x) would be lost.
+
+Stopping. The two run in process groups of their own, so Ctrl-C reaches this
+launcher alone, and each gets exactly one SIGTERM from it: handled, it shuts down
+as Ctrl-C would; still starting (importing), it ends without a word. The terminal's
+SIGINT used to reach all three and the launcher's own came second, so a child
+already shutting down, or still importing, printed a KeyboardInterrupt traceback.
 """
 
 from __future__ import annotations
@@ -92,11 +98,21 @@ def build_parser() -> ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        return _run(argv, stop)
+    except KeyboardInterrupt:  # only before the handlers above were installed
+        return 130
+
+
+def _run(argv: Sequence[str] | None, stop: threading.Event) -> int:
     args = build_parser().parse_args(argv)
     if not 0 < args.sim_port < 65536:
         fail(PROG, f"--sim-port: {args.sim_port} is not a port")
-    if args.scenario and not Path(args.scenario).is_file():
-        fail(PROG, f"--scenario {args.scenario}: no such file")
+    if args.scenario:
+        _check_scenario(args.scenario)
     autopilot_args = [
         "-m",
         "autopilot",
@@ -124,12 +140,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.truth:
         sim_args += ["--truth", args.truth]
 
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    autopilot = Process("autopilot", autopilot_args)
+    autopilot = Process("autopilot", autopilot_args, own_group=True)
     wait_until_listening(args.sim_port, autopilot)
-    sim = Process("sitl", sim_args)
+    sim = Process("sitl", sim_args, own_group=True)
     gcs = ", ".join(args.gcs or ["udpout:127.0.0.1:14550"])
     print(
         f"{PROG}: simulator and autopilot running; ground station on {gcs}. Ctrl-C stops.",
@@ -143,12 +156,24 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ended = f"{process.name} exited {process.returncode}"
         if ended:
             break
-    sim_code, autopilot_code = sim.stop(), autopilot.stop()
+    sim_code = sim.stop(sig=signal.SIGTERM)
+    autopilot_code = autopilot.stop(sig=signal.SIGTERM)
     if ended:
         print(f"{PROG}: {ended}; stopped the other", file=sys.stderr)
         return 1
     print(f"{PROG}: stopped (simulator {sim_code}, autopilot {autopilot_code})", file=sys.stderr)
     return 0
+
+
+def _check_scenario(path: str) -> None:
+    """The simulator's keys of a scenario, read as the simulator will: before anything starts."""
+    from drivers.tomlconfig import ConfigError
+    from sitl.cli import load_scenario  # the simulator's modules, only when a scenario is given
+
+    try:
+        load_scenario(path)
+    except ConfigError as exc:
+        fail(PROG, f"--scenario: {exc}")
 
 
 if __name__ == "__main__":

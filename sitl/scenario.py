@@ -31,6 +31,7 @@ import itertools
 import json
 import math
 import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -620,9 +621,17 @@ def plot_loiter(
     plt.close(fig)
 
 
-def plot_run(result: dict[str, Any], waypoints: Sequence[Waypoint], path: Path) -> None:
-    """The true track against the mission's legs, north up; for station keeping, the
-    track around the point (`plot_loiter`)."""
+def plot_run(
+    result: dict[str, Any], waypoints: Sequence[Waypoint], path: Path,
+    seqs: Sequence[int] | None = None,
+) -> None:
+    """The true track against the mission's legs, north up.
+
+    Waypoints are labelled with their mission sequence numbers (item 0 is home, a leg's
+    DO_CHANGE_SPEED takes a number of its own), the numbers of the STATUSTEXTs
+    ("Reached waypoint #2") and of the JSON's `reached_at_s`. For station keeping, see
+    `plot_loiter` (the track around the point).
+    """  # fmt: skip
     import matplotlib
 
     matplotlib.use("Agg")
@@ -639,8 +648,11 @@ def plot_run(result: dict[str, Any], waypoints: Sequence[Waypoint], path: Path) 
         east = [0.0] + [w.east_m for w in waypoints]
         north = [0.0] + [w.north_m for w in waypoints]
         ax.plot(east, north, "k--o", label="mission")
-        for i, w in enumerate(waypoints, start=1):
-            ax.annotate(str(i), (w.east_m, w.north_m), textcoords="offset points", xytext=(6, 6))
+        numbers = list(seqs) if seqs is not None else list(range(1, len(waypoints) + 1))
+        for seq, w in zip(numbers, waypoints, strict=True):
+            ax.annotate(f"#{seq}", (w.east_m, w.north_m), textcoords="offset points",
+                        xytext=(6, 6))  # fmt: skip
+        ax.annotate("home (#0)", (0.0, 0.0), textcoords="offset points", xytext=(6, -12))
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
     ax.set_aspect("equal")
@@ -661,12 +673,22 @@ def build_parser() -> ArgumentParser:
         description="Fly one scenario: the real simulator and autopilot over UDP in lockstep, "
         "the mission uploaded over MAVLink, scored against ground truth.",
     )
-    parser.add_argument("scenario", metavar="FILE.toml", help="scenario file (see CONTRACT.md)")
+    parser.add_argument(
+        "scenario", metavar="FILE.toml",
+        help="scenario file; its keys are in docs/scenarios.md, the JSON printed in "
+        "docs/outputs.md",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument(
-        "--work-dir", metavar="DIR", help="keep the truth CSV, logs and outputs here"
-    )
-    parser.add_argument("--plot", metavar="FILE.png", help="draw the track against the mission")
+        "--work-dir", metavar="DIR",
+        help="keep the truth CSV, the tlog and the processes' output here; without it they go "
+        "to a temporary folder that is removed at the end (the JSON's tlog and truth_csv are "
+        "then null)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--plot", metavar="FILE.png",
+        help="draw the true track against the mission (its folder must exist)",
+    )  # fmt: skip
     parser.add_argument(
         "--param",
         metavar="NAME=VALUE",
@@ -689,6 +711,7 @@ def build_parser() -> ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Everything a user can get wrong is checked before either process starts (exit 2)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     path = Path(args.scenario)
@@ -700,11 +723,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             load_boat_config(boat)  # a bad boat file is the user's one-line error, here
     except ConfigError as exc:
         fail(PROG, str(exc))
-    work_dir = Path(args.work_dir) if args.work_dir else Path(tempfile.mkdtemp(prefix="jetpilot-"))
-    try:
-        work_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        fail(PROG, f"--work-dir {work_dir}: {exc.strerror}")
+    check_params(path, plan, args.param)
+    if args.plot:
+        check_plot_path(Path(args.plot))
+    if args.work_dir:
+        work_dir = Path(args.work_dir)
+        try:
+            work_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            fail(PROG, f"--work-dir {work_dir}: {exc.strerror}")
+        return _fly(args, path, scenario, plan, boat, work_dir, keep=True)
+    with tempfile.TemporaryDirectory(prefix="jetpilot-") as temporary:
+        return _fly(args, path, scenario, plan, boat, Path(temporary), keep=False)
+
+
+def _fly(args: Any, path: Path, scenario: Scenario, plan: Plan, boat: Path | None,
+         work_dir: Path, keep: bool) -> int:  # fmt: skip
     runner = Runner(path, scenario, plan, work_dir, args.param, args.can_channel, boat)
     try:
         result = asyncio.run(runner.run())
@@ -712,15 +746,68 @@ def main(argv: Sequence[str] | None = None) -> int:
         fail(PROG, str(exc))
     except KeyboardInterrupt:
         return 130
-    if args.plot:
-        plot_run(result, plan.waypoints, Path(args.plot))
-        result["plot"] = args.plot
+    code = 0 if "failure" not in result else 1
+    if args.plot and "failure" not in result:
+        try:
+            plot_run(result, plan.waypoints, Path(args.plot), runner.nav_seqs)
+            result["plot"] = args.plot
+        except OSError as exc:  # the folder was checked; it went away or filled up since
+            print(f"{PROG}: error: --plot {args.plot}: {exc.strerror}", file=sys.stderr)
+            code = 1
+    if not keep:
+        result["tlog"] = result["truth_csv"] = None  # in the temporary folder, removed now
     if args.json:
         print(json.dumps(result))
     else:
+        if "failure" in result:
+            print(f"{PROG}: failed: {result['failure']}", file=sys.stderr)
         for key, value in result.items():
-            print(f"{key:26} {value}")
-    return 0 if "failure" not in result else 1
+            if value is not None and key != "failure":
+                print(f"{key:26} {value}")
+    return code
+
+
+def check_params(path: Path, plan: Plan, extra: Sequence[str]) -> None:
+    """[params] and --param, judged by the autopilot's own table before anything starts.
+
+    The table is the autopilot's, which this runner (a launcher, in sitl/) does not
+    import: `python -m autopilot.params --check` judges the values as `--param` will.
+    """
+    from_file = [f"{name}={value!r}" for name, value in plan.params]
+    assignments = [*from_file, *extra]
+    if not assignments:
+        return
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "autopilot.params", "--check", *assignments],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+    except subprocess.TimeoutExpired:
+        fail(PROG, "checking the parameters took over 60 s")
+    if proc.returncode == 0:
+        return
+    reason = proc.stderr.strip().splitlines()[-1].split(": error: ", 1)[-1]
+    given = reason.split(":", 1)[0]
+    where = "--param" if given in extra else f"{path}: [params]"
+    fail(PROG, f"{where} {reason}")
+
+
+def check_plot_path(plot: Path) -> None:
+    folder = plot.parent if str(plot.parent) else Path(".")
+    if not folder.is_dir():
+        fail(PROG, f"--plot {plot}: folder {folder} does not exist")
+    if plot.is_dir():
+        fail(PROG, f"--plot {plot}: is a folder; give a file name (.png)")
+    if not _writable(folder):
+        fail(PROG, f"--plot {plot}: folder {folder} is not writable")
+
+
+def _writable(folder: Path) -> bool:
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            return True
+    except OSError:
+        return False
 
 
 if __name__ == "__main__":
