@@ -47,7 +47,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from drivers.links import Link
 from drivers.mavlink import Encoder, MAVLinkMessage, Parser, RawPacket, spec, to_message
-from drivers.samples import ActuatorCommand, GpsFix, ImuSample, MagSample
+from drivers.samples import ActuatorCommand, BatterySample, GpsFix, ImuSample, MagSample
 from sitl.world import World
 
 GRAVITY_MPS2 = 9.80665
@@ -176,6 +176,7 @@ class FlightController:
         self._gps: GpsFix | None = None
         self._gps_sent_usec = -1
         self._rpm = 0.0
+        self._battery: BatterySample | None = None  # the power module's last reading
         self._next_heartbeat_usec = 0
 
     # --- time -------------------------------------------------------------------------------
@@ -231,6 +232,8 @@ class FlightController:
             self._gps = frame.gps[-1]
         if frame.rpm:
             self._rpm = frame.rpm[-1].rpm
+        if frame.battery:
+            self._battery = frame.battery[-1]
         if now_s < self._silent_until or not send:
             return  # rebooting, or catching up
         self._send_due(frame.time_usec)
@@ -282,8 +285,13 @@ class FlightController:
             return mav.MAVLink_scaled_pressure_message(boot_ms, 1013.25, 0.0, 2500, 0)
         if name == "SYS_STATUS":
             sensors = 0x2F  # gyro, accel, mag, absolute pressure, GPS
-            return mav.MAVLink_sys_status_message(sensors, sensors, sensors, 100, 12600, 150, 90,
-                                                  0, 0, 0, 0, 0, 0)  # fmt: skip
+            # The battery as ArduPilot reports its power module: mV, cA; remaining unknown
+            # (the pack's capacity is the companion's BATT_CAPACITY, not this FC's).
+            pack = self._battery
+            millivolts = min(round(pack.voltage_v * 1000), 0xFFFE) if pack else 0xFFFF
+            centiamps = max(0, min(round(pack.current_a * 100), 0x7FFF)) if pack else -1
+            return mav.MAVLink_sys_status_message(sensors, sensors, sensors, 100, millivolts,
+                                                  centiamps, -1, 0, 0, 0, 0, 0, 0)  # fmt: skip
         if name == "RPM":
             return mav.MAVLink_rpm_message(self._rpm, -1.0)
         if name == "SERVO_OUTPUT_RAW":
