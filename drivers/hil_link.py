@@ -1,8 +1,8 @@
 """The simulator as a sample source and an actuator sink: HIL frames in, HIL answers out.
 
-`HilSource` reads the simulator's datagrams (CONTRACT.md, "Lockstep"): each is a
-frame of HIL_SENSOR samples with HIL_GPS and RPM when due. It checks every value
-(drivers/hil.py) and every time (SourceClock: one stamp far from the stream
+`HilSource` reads the simulator's datagrams (docs/simulator-link.md): each is a
+frame of HIL_SENSOR samples with HIL_GPS, RPM and BATTERY_STATUS when due. It
+checks every value (drivers/hil.py) and every time (SourceClock: one stamp far from the stream
 cannot move the vehicle clock; a restarted simulator is recognised and adopted
 at the vehicle's present), hands the samples to the runner as one batch that
 drives the clock to the frame's last HIL_SENSOR, and then answers the frame

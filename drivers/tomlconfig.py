@@ -139,3 +139,61 @@ def _check_bounds(value: float | int, key: str, meta: Any) -> None:
         raise ConfigError(f"{key}: must be {relation} {lo}{unit}, got {value}")
     if hi is not None and value > hi:
         raise ConfigError(f"{key}: must be <= {hi}{unit}, got {value}")
+
+
+def markdown_tables(cls: type[Any], heading: str = "###") -> str:
+    """Every key of config class `cls` as Markdown: a table per nested table (section).
+
+    For the documentation (docs/configs.md, `python docs/update.py`): each key's default,
+    bounds, unit and doc, straight from the fields, so the page cannot drift from the code.
+    """
+    out: list[str] = []
+    hints = typing.get_type_hints(cls)
+    plain = []
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            out.append(f"{heading} [{f.name}]\n\n{_key_table(hint)}")
+        else:
+            plain.append(f)
+    if plain:
+        out.insert(0, _key_table(cls, [f.name for f in plain]))
+    return "\n\n".join(out)
+
+
+def _key_table(cls: Any, names: list[str] | None = None) -> str:
+    rows = ["| key | default | range | unit | notes |", "|---|---|---|---|---|"]
+    for f in dataclasses.fields(cls):
+        if names is not None and f.name not in names:
+            continue
+        meta = f.metadata
+        if f.default is not dataclasses.MISSING:
+            default: Any = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            default = "(required)"
+        lo, hi = meta.get("lo"), meta.get("hi")
+        opening = ">" if meta.get("lo_open") else ">="
+        if lo is not None and hi is not None:
+            span = f"{lo:g} .. {hi:g}" + (f" ({lo:g} excluded)" if meta.get("lo_open") else "")
+        elif lo is not None:
+            span = f"{opening} {lo:g}"
+        else:
+            span = "" if hi is None else f"<= {hi:g}"
+        shown = _toml_value(default)
+        rows.append(f"| `{f.name}` | {shown} | {span} | {meta.get('unit', '')} | "
+                    f"{meta.get('doc', '')} |")  # fmt: skip
+    return "\n".join(rows)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'`"{value}"`'
+    if isinstance(value, tuple | list):
+        return "`[" + ", ".join(_toml_value(v).strip("`") for v in value) + "]`"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)

@@ -15,9 +15,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from drivers.defaults import REPOSITORY_CONFIGS, builtin_defaults_warning, default_config
 from drivers.tomlconfig import ConfigError, bounded, from_dict, read_toml
 
-DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[1] / "configs" / "boat.toml"
+# The repository's configs/boat.toml (the installed copy's, drivers/configs/, if no checkout).
+DEFAULT_CONFIG_PATH = default_config("boat.toml") or REPOSITORY_CONFIGS / "boat.toml"
 
 
 @dataclass(frozen=True)
@@ -224,14 +226,16 @@ def boat_config_from_dict(data: dict[str, Any], where: str = "") -> BoatConfig:
 
 
 def load_boat_config(path: str | Path | None = None) -> BoatConfig:
-    """Load `path` (None: the repository's `configs/boat.toml`); ConfigError names the bad key.
+    """Load `path` (None: `configs/boat.toml`, the repository's or the installed copy's,
+    drivers/defaults.py); ConfigError names the bad key.
 
-    Installed without the repository (`pip install .`), the default file is not
-    there; its values are then the dataclasses' defaults, which a test keeps equal.
+    Without either file the dataclasses' defaults stand in, which a test keeps equal to
+    the file's, and a line on stderr says so.
     """
-    if path is None and not DEFAULT_CONFIG_PATH.exists():
+    p = Path(path) if path is not None else default_config("boat.toml")
+    if p is None:
+        builtin_defaults_warning("boat.toml", "sitl")
         return BoatConfig()
-    p = DEFAULT_CONFIG_PATH if path is None else Path(path)
     data = read_toml(p)
     try:
         return boat_config_from_dict(data)

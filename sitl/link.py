@@ -1,6 +1,6 @@
 """The simulator's UDP link: frames of HIL messages out, HIL_ACTUATOR_CONTROLS in.
 
-Two ways to pace it (CONTRACT.md, "Lockstep"):
+Two ways to pace it (docs/simulator-link.md):
 - lockstep: send a frame, wait for the answer to its last HIL_SENSOR, step on.
   A lost datagram is resent after `retry_s`; a peer silent for `peer_timeout_s`
   ends the run with `PeerSilent`. Until the peer has answered once the first

@@ -5,7 +5,7 @@ UDP in lockstep, as fast as they go, and acts as their ground station over
 MAVLink 2: uploads the mission, arms and engages AUTO (or GUIDED heading
 holds), and follows the run until the mission is complete or the scenario's
 time is up. Then both processes are stopped and the run is scored against the
-simulator's ground truth (CONTRACT.md lists the JSON keys; more are added).
+simulator's ground truth (docs/outputs.md lists the JSON keys; more are added).
 
 Deterministic: whatever the ground station changes (the mission upload at
 0.3 s, arming and the mode at `auto_start_s`, guided steps), it changes while
@@ -44,6 +44,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from drivers.cli import ArgumentParser, fail
+from drivers.defaults import default_config
 from drivers.geo import LocalFrame
 from drivers.links import LinkError, UdpLink
 from drivers.mavlink import MAVLinkMessage
@@ -675,8 +676,8 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument(
         "scenario", metavar="FILE.toml",
-        help="scenario file; its keys are in docs/scenarios.md, the JSON printed in "
-        "docs/outputs.md",
+        help="scenario file (or the name of a shipped one: square.toml); its keys are in "
+        "docs/scenarios.md, the JSON printed in docs/outputs.md",
     )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument(
@@ -714,7 +715,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Everything a user can get wrong is checked before either process starts (exit 2)."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    path = Path(args.scenario)
+    path = shipped_scenario(Path(args.scenario))
     try:
         scenario = load_scenario(path)
         plan = load_plan(path)
@@ -765,6 +766,18 @@ def _fly(args: Any, path: Path, scenario: Scenario, plan: Plan, boat: Path | Non
             if value is not None and key != "failure":
                 print(f"{key:26} {value}")
     return code
+
+
+def shipped_scenario(path: Path) -> Path:
+    """`path`, or, when there is no such file and it is a bare name (`square.toml`), the
+    scenario of that name shipped in configs/scenarios (an installed copy's included)."""
+    if path.exists() or path.parent != Path("."):
+        return path
+    shipped = default_config(f"scenarios/{path.name}")
+    if shipped is None:
+        return path
+    print(f"{PROG}: {path}: the shipped scenario {shipped}", file=sys.stderr)
+    return shipped
 
 
 def check_params(path: Path, plan: Plan, extra: Sequence[str]) -> None:

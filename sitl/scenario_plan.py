@@ -9,7 +9,7 @@ auto_start_s = 15.0         # arm and engage at this simulated time (default 15)
 hold_after_s = 60.0         # after the mission completes, keep watching this long
 [params]                    # autopilot parameters for this run
 MIS_DONE_BEHAVE = 1
-[[mission]]                 # waypoints, metres from home (CONTRACT.md)
+[[mission]]                 # waypoints, metres from home (docs/scenarios.md)
 north_m = 60.0
 east_m = 0.0
 speed_mps = 1.5

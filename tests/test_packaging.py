@@ -1,0 +1,136 @@
+"""An installed copy (`pip install .` in a fresh venv) finds its configs and flies as the repository.
+
+The wheel is built from a copy of the sources (offline: setuptools and wheel are test
+dependencies) and installed without its dependencies into a fresh venv that sees this
+venv's packages for those (a `.pth` line), so the test needs no network and installs
+nothing twice. The runs go from a folder far from the repository, so nothing of the
+checkout can stand in for what the wheel ships. Cost: a wheel and a venv (about 10 s),
+numba compiling the installed copy's physics once (3-4 s), and two short scenarios.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.timeout(400)
+# Wall-clock or path figures: they differ between any two runs.
+NOT_COMPARED = {"wall_time_s", "realtime_factor", "startup_wall_s", "tlog", "truth_csv",
+                "control_overruns"}  # fmt: skip
+
+
+def test_every_package_folder_is_in_pyprojects_list() -> None:
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    listed = set(config["tool"]["setuptools"]["packages"])
+    folders = {
+        ".".join(init.parent.relative_to(ROOT).parts)
+        for top in ("autopilot", "sitl", "drivers")
+        for init in (ROOT / top).rglob("__init__.py")
+    }
+    assert folders - listed == set(), "add the new package to pyproject.toml's packages"
+    mapped = config["tool"]["setuptools"]["package-dir"]
+    assert mapped == {"drivers.configs": "configs", "drivers.configs.scenarios":
+                      "configs/scenarios"}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A fresh venv with the wheel installed; its python."""
+    base = tmp_path_factory.mktemp("packaging")
+    source = base / "source"
+    source.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, source / name)
+    for folder in ("autopilot", "sitl", "drivers", "configs"):
+        shutil.copytree(ROOT / folder, source / folder,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))  # fmt: skip
+    wheels = base / "wheels"
+    build = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index",
+         "--quiet", "--wheel-dir", str(wheels), str(source)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert build.returncode == 0, build.stderr[-2000:]
+    (wheel,) = wheels.glob("jetpilot-*.whl")
+    venv = base / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True,
+                   timeout=120)  # fmt: skip
+    python = venv / "bin" / "python"
+    purelib = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        capture_output=True, text=True, check=True, timeout=60,
+    ).stdout.strip()
+    # The dependencies (and pip) from this venv, after the fresh venv's own site-packages.
+    (Path(purelib) / "jetpilot-test-deps.pth").write_text(
+        sysconfig.get_paths()["purelib"] + "\n", encoding="utf-8"
+    )
+    install = subprocess.run(
+        [str(python), "-m", "pip", "install", "--no-deps", "--no-index", "--quiet", str(wheel)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert install.returncode == 0, install.stderr[-2000:]
+    return python
+
+
+def where_from(python: Path, module: str, cwd: Path) -> Path:
+    found = subprocess.run([str(python), "-c", f"import {module}; print({module}.__file__)"],
+                           cwd=cwd, capture_output=True, text=True, check=True, timeout=60)  # fmt: skip
+    return Path(found.stdout.strip())
+
+
+def fly(python: Path, scenario: str, work: Path, cwd: Path) -> dict[str, Any]:
+    proc = subprocess.run(
+        [str(python), "-m", "sitl.scenario", scenario, "--json", "--work-dir", str(work)],
+        cwd=cwd, capture_output=True, text=True, timeout=300,
+        env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"},
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result: dict[str, Any] = json.loads(proc.stdout)
+    result["stderr"] = proc.stderr
+    result["outputs"] = "".join(p.read_text(encoding="utf-8") for p in work.glob("*.out"))
+    return result
+
+
+def test_the_installed_copy_ships_its_configs_and_runs_from_them(
+    installed: Path, tmp_path: Path
+) -> None:
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    sitl_file = where_from(installed, "sitl", elsewhere)
+    assert ROOT not in sitl_file.parents  # the wheel's copy, not the checkout
+    configs = sitl_file.parents[1] / "drivers" / "configs"
+    shipped = sorted(p.relative_to(configs).as_posix() for p in configs.rglob("*.toml"))
+    in_repo = sorted(p.relative_to(ROOT / "configs").as_posix()
+                     for p in (ROOT / "configs").rglob("*.toml"))  # fmt: skip
+    assert shipped == in_repo
+    # A scenario named by itself is the shipped one; the simulator reads the shipped boat.
+    run = fly(installed, "two_legs.toml", tmp_path / "run", elsewhere)
+    assert f"the shipped scenario {configs / 'scenarios' / 'two_legs.toml'}" in run["stderr"]
+    assert run["mission_complete"] is True
+    assert "sitl: warning" not in run["outputs"]  # no built-in defaults stood in
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="autopilot/config.py takes its default file from configs/ beside the code only; "
+    "it must take it from drivers.defaults.default_config('autopilot.toml') and warn with "
+    "builtin_defaults_warning when there is none (the lead's file: see the branch's report)",
+)
+def test_the_installed_copy_flies_as_the_repository(installed: Path, tmp_path: Path) -> None:
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    scenario = str(ROOT / "configs" / "scenarios" / "two_legs.toml")
+    repository = fly(Path(sys.executable), scenario, tmp_path / "repository", ROOT)
+    copy = fly(installed, scenario, tmp_path / "installed", elsewhere)
+    for key in set(repository) - NOT_COMPARED - {"stderr", "outputs"}:
+        assert copy[key] == repository[key], key
