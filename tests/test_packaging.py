@@ -1,4 +1,4 @@
-"""An installed copy (`pip install .` in a fresh venv) finds its configs and flies as the repository.
+"""An installed copy (`pip install .` in a fresh venv) finds its configs, flies as the repository.
 
 The wheel is built from a copy of the sources (offline: setuptools and wheel are test
 dependencies) and installed without its dependencies into a fresh venv that sees this
@@ -83,8 +83,9 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def where_from(python: Path, module: str, cwd: Path) -> Path:
-    found = subprocess.run([str(python), "-c", f"import {module}; print({module}.__file__)"],
-                           cwd=cwd, capture_output=True, text=True, check=True, timeout=60)  # fmt: skip
+    code = f"import {module}; print({module}.__file__)"
+    found = subprocess.run([str(python), "-c", code], cwd=cwd, capture_output=True, text=True,
+                           check=True, timeout=60)  # fmt: skip
     return Path(found.stdout.strip())
 
 
