@@ -357,6 +357,7 @@ class BoatModel:
             -self.lift * inv_mv, self.lift_x, self.lift_x * self.mv * inv_mr,
             jc.max_angle_rad, jc.nozzle_slew_radps, jc.bucket_slew_per_s,
         ), dtype=np.float64)
+        self._supply = (jc.battery_v, 0.0)  # the motors' EMF and series resistance (set_supply)
         self._dynamic_constants = (
             jc.count * jc.rho, jc.reverse_efficiency, jc.flow_per_rad, jc.inv_area, jc.x_m,
             jc.battery_v, jc.resistance, jc.back_emf, jc.torque_k, jc.inductance, inv_j,
@@ -374,16 +375,15 @@ class BoatModel:
         expressions as the constructor, so `set_supply(jets.battery_v, 0.0)` leaves them
         bit for bit as built.
         """
+        if (voltage_v, series_ohm) == self._supply:
+            return
+        self._supply = (voltage_v, series_ohm)
         jc = self.jets
         inv_r, inv_j = 1.0 / (jc.resistance + series_ohm), jc.inv_inertia
-        c = self.constants
-        c[7] = voltage_v
-        c[9] = inv_r
-        c[10] = jc.torque_k * inv_r * voltage_v * inv_j
-        c[11] = (jc.torque_k * jc.back_emf * inv_r + jc.viscous) * inv_j
-        dynamic = self._dynamic_constants
-        self._dynamic_constants = (*dynamic[:5], voltage_v, jc.resistance + series_ohm,
-                                   *dynamic[7:])
+        # One slice write: entries 7..11 are batt_v, ke, inv_r, m_drive, m_lin (ke unchanged).
+        self.constants[7:12] = (voltage_v, jc.back_emf, inv_r,
+                                jc.torque_k * inv_r * voltage_v * inv_j,
+                                (jc.torque_k * jc.back_emf * inv_r + jc.viscous) * inv_j)
 
     def resolves_current(self, dt_s: float) -> bool:
         """Whether a step of dt_s is short enough to integrate L di/dt explicitly."""
@@ -454,6 +454,8 @@ class BoatModel:
         (rho_n, rev_eff, cq, inv_a, x_jet, batt_v, r_ohm, ke, kt, ind, inv_j, kl, coul,
          visc, inv_smooth, mu, mv, inv_mu, inv_mv, inv_mr, du, duu, dv, dvv, dr_l, drr, munk,
          lift_k, lift_x, max_angle, nozzle_slew, bucket_slew) = self._dynamic_constants
+        batt_v, series_ohm = self._supply
+        r_ohm += series_ohm
         h = 0.5 * dt
         target_n, target_b = nozzle_cmd * max_angle, bucket_cmd
         volts = throttle * batt_v
