@@ -1,8 +1,8 @@
 """`configs/scenarios/battery_rtl.toml`: a small pack, and the boat turns home in time.
 
 The real simulator and autopilot, two processes in lockstep, through the command a
-user types (`python -m sitl.scenario FILE --json`); about 330 simulated seconds, a few
-seconds of wall time. What the test reads: the truth CSV (where the boat really went),
+user types (`python -m sitl.scenario FILE --json`); 200 simulated seconds, about 5 s of
+wall time. What the test reads: the truth CSV (where the boat really went),
 the tlog (the autopilot's STATUSTEXTs and the simulator's own BATTERY_STATUS, which is
 the pack as its monitor measured it).
 """
@@ -21,7 +21,7 @@ from test_scenarios import run_scenario
 from drivers.hil import SIMULATOR_COMPID
 from sitl.scenario_metrics import read_truth
 
-CAPACITY_MAH = 150.0  # the scenario's [battery] and BATT_CAPACITY
+CAPACITY_MAH = 80.0  # the scenario's [battery] and BATT_CAPACITY
 
 
 @pytest.fixture(scope="module")
@@ -56,24 +56,25 @@ def test_the_boat_turns_home_on_low_battery_and_gets_there_with_charge_left(
     run: dict[str, Any],
 ) -> None:
     assert "failure" not in run, run.get("failure")
-    assert run["mission_complete"] is False  # 400 m out and back is more than the pack holds
+    assert run["mission_complete"] is False  # 300 m out and back is more than the pack holds
     texts, consumed = read_log(run["tlog"])
     failsafes = [(t, text, mah) for t, text, mah in texts if text.startswith("Failsafe: battery")]
     assert len(failsafes) == 1, texts  # acted once
     turned_s, text, used_at_turn = failsafes[0]
-    assert text.startswith("Failsafe: battery low (") and "BATT_LOW_MAH 90" in text
+    assert text.startswith("Failsafe: battery low (") and "BATT_LOW_MAH 52" in text
     assert text.endswith("AUTO -> RTL")
-    assert CAPACITY_MAH - used_at_turn == pytest.approx(90.0, abs=2.0)
+    assert CAPACITY_MAH - used_at_turn == pytest.approx(52.0, abs=2.0)
     home = [(t, mah) for t, text, mah in texts if text == "Reached home, holding"]
     assert len(home) == 1 and home[0][0] > turned_s
-    home_s, used_at_home = home[0]
+    _, used_at_home = home[0]
 
     truth = read_truth(run["truth_csv"])
     t_s = truth.time_usec * 1e-6
     distance = np.hypot(truth.north_m, truth.east_m)
     at_turn = float(np.interp(turned_s, t_s, distance))
-    assert at_turn > 150.0  # it had gone far out before the pack ran low
-    assert float(np.interp(home_s, t_s, distance)) < 3.0  # and came back to home
+    assert at_turn > 80.0  # it had gone far out before the pack ran low
+    back = distance[t_s > turned_s]
+    assert float(back.min()) < 3.0  # and came back to home (then coasts on, holding)
     assert float(truth.north_m.max()) < at_turn + 15.0  # it turned when told, not later
     # In time: a tenth of the pack still left at home, and none spent holding there.
     assert CAPACITY_MAH - used_at_home > 0.1 * CAPACITY_MAH
@@ -83,5 +84,5 @@ def test_the_boat_turns_home_on_low_battery_and_gets_there_with_charge_left(
 def test_the_scenario_file_is_what_it_says(run: dict[str, Any]) -> None:
     path = Path(__file__).resolve().parents[1] / "configs" / "scenarios" / "battery_rtl.toml"
     text = path.read_text(encoding="utf-8")
-    assert "capacity_mah = 150.0" in text and "BATT_CAPACITY = 150" in text
+    assert "capacity_mah = 80.0" in text and "BATT_CAPACITY = 80" in text
     assert run["waypoints_total"] == 2

@@ -5,7 +5,8 @@ dependencies) and installed without its dependencies into a fresh venv that sees
 venv's packages for those (a `.pth` line), so the test needs no network and installs
 nothing twice. The runs go from a folder far from the repository, so nothing of the
 checkout can stand in for what the wheel ships. Cost: a wheel and a venv (about 10 s),
-numba compiling the installed copy's physics once (3-4 s), and two short scenarios.
+numba compiling the installed copy's physics once (3-4 s), and one short scenario flown by
+each copy.
 """
 
 from __future__ import annotations
@@ -102,12 +103,22 @@ def fly(python: Path, scenario: str, work: Path, cwd: Path) -> dict[str, Any]:
     return result
 
 
-def test_the_installed_copy_ships_its_configs_and_runs_from_them(
-    installed: Path, tmp_path: Path
-) -> None:
-    elsewhere = tmp_path / "elsewhere"
+@pytest.fixture(scope="module")
+def installed_run(installed: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """two_legs.toml flown by the installed copy, named by itself, far from the checkout."""
+    base = tmp_path_factory.mktemp("installed_run")
+    elsewhere = base / "elsewhere"
     elsewhere.mkdir()
     sitl_file = where_from(installed, "sitl", elsewhere)
+    run = fly(installed, "two_legs.toml", base / "run", elsewhere)
+    run["sitl_file"] = sitl_file
+    return run
+
+
+def test_the_installed_copy_ships_its_configs_and_runs_from_them(
+    installed_run: dict[str, Any],
+) -> None:
+    sitl_file = installed_run["sitl_file"]
     assert ROOT not in sitl_file.parents  # the wheel's copy, not the checkout
     configs = sitl_file.parents[1] / "drivers" / "configs"
     shipped = sorted(p.relative_to(configs).as_posix() for p in configs.rglob("*.toml"))
@@ -115,10 +126,10 @@ def test_the_installed_copy_ships_its_configs_and_runs_from_them(
                      for p in (ROOT / "configs").rglob("*.toml"))  # fmt: skip
     assert shipped == in_repo
     # A scenario named by itself is the shipped one; the simulator reads the shipped boat.
-    run = fly(installed, "two_legs.toml", tmp_path / "run", elsewhere)
-    assert f"the shipped scenario {configs / 'scenarios' / 'two_legs.toml'}" in run["stderr"]
-    assert run["mission_complete"] is True
-    assert "sitl: warning" not in run["outputs"]  # no built-in defaults stood in
+    scenario = configs / "scenarios" / "two_legs.toml"
+    assert f"the shipped scenario {scenario}" in installed_run["stderr"]
+    assert installed_run["mission_complete"] is True
+    assert "sitl: warning" not in installed_run["outputs"]  # no built-in defaults stood in
 
 
 @pytest.mark.xfail(
@@ -127,11 +138,10 @@ def test_the_installed_copy_ships_its_configs_and_runs_from_them(
     "it must take it from drivers.defaults.default_config('autopilot.toml') and warn with "
     "builtin_defaults_warning when there is none (the lead's file: see the branch's report)",
 )
-def test_the_installed_copy_flies_as_the_repository(installed: Path, tmp_path: Path) -> None:
-    elsewhere = tmp_path / "elsewhere"
-    elsewhere.mkdir()
+def test_the_installed_copy_flies_as_the_repository(
+    installed_run: dict[str, Any], tmp_path: Path
+) -> None:
     scenario = str(ROOT / "configs" / "scenarios" / "two_legs.toml")
     repository = fly(Path(sys.executable), scenario, tmp_path / "repository", ROOT)
-    copy = fly(installed, scenario, tmp_path / "installed", elsewhere)
     for key in set(repository) - NOT_COMPARED - {"stderr", "outputs"}:
-        assert copy[key] == repository[key], key
+        assert installed_run[key] == repository[key], key
