@@ -20,6 +20,7 @@ from typing import Any, NoReturn, TextIO
 
 from drivers.can.bus import BusConfig
 from drivers.can.settings import DroneCanSettings
+from drivers.defaults import default_config
 from drivers.links import LinkError, UdpLink, parse_url
 from drivers.tomlconfig import ConfigError, from_dict, load, read_toml
 from sitl.can_nodes import ESC_NODE_ID, SERVO_NODE_ID, SimCanActuators, SimCanOptions
@@ -142,7 +143,9 @@ def _boat_path(value: Any, scenario: Path) -> Path | None:
         candidate = base / value
         if candidate.is_file():
             return candidate
-    return None
+    # "configs/boats/heavy.toml" in an installed copy: the package's copy of configs/.
+    parts = Path(value).parts
+    return default_config("/".join(parts[1:])) if parts[:1] == ("configs",) else None
 
 
 def _number(value: Any) -> bool:

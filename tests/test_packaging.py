@@ -40,8 +40,8 @@ def test_every_package_folder_is_in_pyprojects_list() -> None:
     }
     assert folders - listed == set(), "add the new package to pyproject.toml's packages"
     mapped = config["tool"]["setuptools"]["package-dir"]
-    assert mapped == {"drivers.configs": "configs", "drivers.configs.scenarios":
-                      "configs/scenarios"}  # fmt: skip
+    folders_of_configs = {p.parent for p in (ROOT / "configs").rglob("*.toml")}
+    assert {Path(ROOT / folder) for folder in mapped.values()} == folders_of_configs
 
 
 @pytest.fixture(scope="module")
