@@ -146,6 +146,8 @@ def test_an_older_log_without_sidecars_and_with_the_simulator_on_1_1_is_still_re
     for stamp, raw in TlogReader(log):
         packet = raw.buf
         if (raw.sysid, raw.compid) == (1, 51):
+            if raw.spec.name == "BATTERY_STATUS":
+                continue  # the simulators of those logs had no battery
             packet = renumbered.pack(raw.spec, raw.spec.payload.unpack(raw.payload))
         out += stamp.to_bytes(8, "big") + packet
     old.write_bytes(bytes(out))
