@@ -25,11 +25,12 @@ from typing import Any
 from autopilot.estimation.config import EstimatorConfig
 from autopilot.params import COMPASS_OFS_NAMES, PARAMETERS, ParamSpec, compass_ofs_params
 from drivers.can.settings import DroneCanSettings
+from drivers.defaults import REPOSITORY_CONFIGS, builtin_defaults_warning, default_config
 from drivers.fc import FcSettings, ServoSettings
 from drivers.nmea import NmeaSettings
 from drivers.tomlconfig import ConfigError, bounded, from_dict, read_toml
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "autopilot.toml"
+DEFAULT_CONFIG_NAME = "autopilot.toml"
 # Every backend the command line and the config know, and those this build can fly.
 SENSOR_BACKENDS = ("hil", "fc", "nmea")
 ACTUATOR_BACKENDS = ("hil", "servo", "dronecan")
@@ -185,10 +186,18 @@ def load_config(
     A bad value is reported against where it came from: the file's path and key, the
     environment variable, or the flag.
     """
-    file_path = Path(path) if path is not None else DEFAULT_CONFIG
     data: dict[str, Any] = {}
-    if path is not None or file_path.exists():
+    if path is not None:
+        file_path = Path(path)
         data = read_toml(file_path)
+    else:
+        # The repository's configs/, else the installed package's copy (drivers/defaults.py).
+        found = default_config(DEFAULT_CONFIG_NAME)
+        file_path = found if found is not None else REPOSITORY_CONFIGS / DEFAULT_CONFIG_NAME
+        if found is None:
+            builtin_defaults_warning(DEFAULT_CONFIG_NAME, "python -m autopilot")
+        else:
+            data = read_toml(file_path)
     where = str(file_path)
     unknown = sorted(set(data) - set(_SECTIONS))
     if unknown:

@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.timeout(400)
 # Wall-clock or path figures: they differ between any two runs.
 NOT_COMPARED = {"wall_time_s", "realtime_factor", "startup_wall_s", "tlog", "truth_csv",
-                "control_overruns"}  # fmt: skip
+                "control_overruns", "estimator_counters"}  # fmt: skip
 
 
 def test_every_package_folder_is_in_pyprojects_list() -> None:
@@ -129,15 +129,11 @@ def test_the_installed_copy_ships_its_configs_and_runs_from_them(
     scenario = configs / "scenarios" / "two_legs.toml"
     assert f"the shipped scenario {scenario}" in installed_run["stderr"]
     assert installed_run["mission_complete"] is True
-    assert "sitl: warning" not in installed_run["outputs"]  # no built-in defaults stood in
+    outputs = installed_run["outputs"]
+    assert "sitl: warning" not in outputs  # no built-in defaults stood in
+    assert "autopilot: warning" not in outputs
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="autopilot/config.py takes its default file from configs/ beside the code only; "
-    "it must take it from drivers.defaults.default_config('autopilot.toml') and warn with "
-    "builtin_defaults_warning when there is none (the lead's file: see the branch's report)",
-)
 def test_the_installed_copy_flies_as_the_repository(
     installed_run: dict[str, Any], tmp_path: Path
 ) -> None:
