@@ -535,6 +535,16 @@ def compass_offset_gauss(values: Mapping[str, float]) -> tuple[float, float, flo
     return (x, y, z)
 
 
+# Battery failsafe names of ArduPilot before 3.x (and of the issue that asked for the
+# failsafe), renamed since as Rover 4.x and QGroundControl know them: a set by the old name
+# is refused with the new one.
+RENAMED = {
+    "FS_BATT_VOLTAGE": "BATT_LOW_VOLT",
+    "FS_BATT_MAH": "BATT_LOW_MAH",
+    "FS_BATT_ACTION": "BATT_FS_LOW_ACT",
+}
+
+
 class Params:
     """The live values of a parameter table, with change observers.
 
@@ -578,6 +588,11 @@ class Params:
         """Store `value`, telling the observers; return the reason when it is refused."""
         spec = self._specs.get(name)
         if spec is None:
+            renamed = RENAMED.get(name)
+            if renamed is not None:
+                return (
+                    f"{name}: no such parameter (ArduPilot's older name: this boat's is {renamed})"
+                )
             return f"{name}: no such parameter"
         reason = spec.check(float(value))
         if reason is not None:

@@ -86,6 +86,7 @@ def test_battery_failsafe_actions_are_rovers() -> None:
     for name in ("BATT_FS_LOW_ACT", "BATT_FS_CRT_ACT"):
         assert Params().spec(name).values == {0: "None", 1: "RTL", 2: "Hold"}
     assert all(name not in Params() for name in ("FS_BATT_VOLTAGE", "FS_BATT_MAH"))
+    assert "this boat's is BATT_LOW_MAH" in (Params().set("FS_BATT_MAH", 500) or "")
     assert Params().spec("GCS_PID_MASK").bits == {0: "Steering", 1: "Throttle"}
 
 
