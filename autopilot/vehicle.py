@@ -51,6 +51,7 @@ from autopilot.params import (
     Params,
 )
 from autopilot.rc_override import RcOverride
+from autopilot.servo_channels import servo_us
 from autopilot.types import NavState
 from drivers.geo import LocalFrame
 from drivers.samples import (
@@ -72,8 +73,6 @@ SEVERITY_NOTICE = 5
 SEVERITY_INFO = 6
 
 RPM_FRESH_S = 0.5  # an RPM sample older than this is not fed to the RPM loop
-SERVO_NEUTRAL_US = 1500
-SERVO_SPAN_US = 500
 # MAV_BATTERY_CHARGE_STATE: what BATTERY_STATUS says of the pack.
 CHARGE_STATE_OK = 1
 CHARGE_STATE_LOW = 2
@@ -637,8 +636,5 @@ class Vehicle:
 
     @staticmethod
     def servo_us(cmd: ActuatorCommand) -> tuple[int, ...]:
-        """Channels 1..3 as a flight controller would drive them: motor, nozzle, bucket."""
-        motor = 1000 + round(1000 * cmd.throttle)
-        nozzle = SERVO_NEUTRAL_US + round(SERVO_SPAN_US * cmd.nozzle)
-        bucket = 1000 + round(1000 * cmd.bucket)
-        return (motor, nozzle, bucket)
+        """Channels 1..3 as a flight controller would drive them (autopilot/servo_channels.py)."""
+        return servo_us(cmd.throttle, cmd.nozzle, cmd.bucket)

@@ -7,13 +7,18 @@ own HIL_ACTUATOR_CONTROLS answers and its telemetry. What is taken:
 
 | array | from |
 |---|---|
-| the grid, throttle, nozzle, bucket | HIL_ACTUATOR_CONTROLS (drivers.hil.decode_actuators) |
+| grid, throttle, nozzle, bucket | HIL_ACTUATOR_CONTROLS (decode_actuators), else SERVO_OUTPUT_RAW |
 | yaw rate | HIL_SENSOR's gyro z (decode_sensor); without it ATTITUDE.yawspeed |
 | heading | ATTITUDE.yaw, unwrapped |
 | speed along the bow | GLOBAL_POSITION_INT vx, vy with ATTITUDE.yaw; without it HIL_GPS |
 | RPM | RPM, dated by the HIL_SENSOR before it (decode_frame's rule) |
-| engaged | the vehicle's HEARTBEAT: armed |
+| engaged | the vehicle's HEARTBEAT: armed, and its loops steer (not MANUAL, ACRO, STEERING, HOLD) |
 | params | PARAM_VALUE, the last value of each name |
+
+A ground station's log (the live tune's, `python -m autopilot.tune --connect`)
+has no HIL frames: the commands are the vehicle's SERVO_OUTPUT_RAW channels 1..3
+(autopilot/servo_channels.py; the tune asks for it at CTRL_TS), the yaw rate its
+ATTITUDE.yawspeed.
 
 Times are the messages' own (time_usec, time_boot_ms): the autopilot's clock
 is its source's, so both count on one clock; the tlog's stamps are when a
@@ -37,7 +42,9 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from autopilot.mode_numbers import ACRO, HOLD, MANUAL, STEERING
 from autopilot.replay.reader import TlogReader
+from autopilot.servo_channels import command_of_servo_us
 from autopilot.tuning.series import FloatArray, Series
 from drivers.errors import JetpilotError
 from drivers.hil import decode_actuators, decode_gps, decode_rpm, decode_sensor
@@ -45,6 +52,10 @@ from drivers.mavlink import RawPacket, to_message
 from drivers.samples import ActuatorCommand
 
 MAX_GAP_S = 1.0  # a measurement further than this from a grid sample leaves it NaN
+MIN_COMMANDS = 10
+# Modes where the vehicle's own loops do not steer: its commands are the pilot's or idle.
+NOT_ENGAGED_MODES = frozenset({MANUAL, ACRO, STEERING, HOLD})
+USEC_WRAP = 1 << 32  # SERVO_OUTPUT_RAW's time_usec is a uint32
 
 
 class LogDataError(JetpilotError):
@@ -62,13 +73,13 @@ class LogData:
 class Recorder:
     """Takes packets one by one (from a log, or live from a link) and builds the Series.
 
-    The live manoeuvre (`python -m autopilot.tune --connect`, a later step) is meant to
-    feed it the packets it receives as a ground station, as `read_tlog` feeds it
-    a log's.
+    The live manoeuvre (`python -m autopilot.tune --connect`) records the packets it
+    receives as a ground station to a tlog, which `read_tlog` then feeds it.
     """
 
     def __init__(self) -> None:
         self.commands: list[tuple[int, float, float, float]] = []
+        self.servo: list[tuple[int, float, float, float]] = []  # SERVO_OUTPUT_RAW, the same
         self.gyro: list[tuple[int, float]] = []
         self.rpm: list[tuple[int, float]] = []
         self.gps: list[tuple[int, float, float]] = []
@@ -114,7 +125,9 @@ class Recorder:
             fix = decode_gps(raw)
             if fix.fix_type >= 3:
                 self.gps.append((fix.time_usec, fix.vel_north_mps, fix.vel_east_mps))
-        elif name in ("ATTITUDE", "GLOBAL_POSITION_INT", "HEARTBEAT", "PARAM_VALUE"):
+        elif name in (
+            "ATTITUDE", "GLOBAL_POSITION_INT", "HEARTBEAT", "PARAM_VALUE", "SERVO_OUTPUT_RAW"
+        ):  # fmt: skip
             self._telemetry(to_message(raw))
 
     def _telemetry(self, msg: mav.MAVLink_message) -> None:
@@ -122,7 +135,12 @@ class Recorder:
         if kind == "HEARTBEAT":
             if msg.type != mav.MAV_TYPE_GCS and msg.autopilot != mav.MAV_AUTOPILOT_INVALID:
                 armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-                self.armed.append((self._last_boot_usec, armed))
+                custom = bool(msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+                steering = not custom or msg.custom_mode not in NOT_ENGAGED_MODES
+                self.armed.append((self._last_boot_usec, armed and steering))
+            return
+        if kind == "SERVO_OUTPUT_RAW":
+            self._servo(msg)
             return
         if kind == "PARAM_VALUE":
             name = str(msg.param_id).rstrip("\x00")
@@ -138,6 +156,20 @@ class Recorder:
                 self.issue("attitude_nonfinite")
         elif msg.lat != 0 or msg.lon != 0:  # GLOBAL_POSITION_INT, once there is a position
             self.position.append((t, msg.vx * 0.01, msg.vy * 0.01))
+
+    def _servo(self, msg: mav.MAVLink_servo_output_raw_message) -> None:
+        """Channels 1..3 of the vehicle's SERVO_OUTPUT_RAW, dated on its boot clock."""
+        if msg.port != 0:
+            return
+        command = command_of_servo_us(msg.servo1_raw, msg.servo2_raw, msg.servo3_raw)
+        if command is None:
+            self.issue("servo_out_of_range")
+            return
+        # time_usec wraps every 71 minutes: the stamp nearest the boot clock seen so far.
+        t = int(msg.time_usec)
+        t += (self._last_boot_usec - t + USEC_WRAP // 2) // USEC_WRAP * USEC_WRAP
+        self._last_boot_usec = max(self._last_boot_usec, t)
+        self.servo.append((t, *command))
 
 
 def read_tlog(path: str | Path) -> LogData:
@@ -184,17 +216,21 @@ def _interp(grid_usec: FloatArray, table: np.ndarray, column: int) -> FloatArray
 def _series(recorder: Recorder, name: str, parse_notes: tuple[str, ...]) -> Series:
     """The arrays on the grid of the actuator commands; LogDataError without enough of them."""
     commands = _sorted(recorder.commands)
-    if commands.shape[0] < 10:
+    notes = list(parse_notes)
+    if commands.shape[0] < MIN_COMMANDS and len(recorder.servo) >= MIN_COMMANDS:
+        commands = _sorted(recorder.servo)
+        notes.append("commands from SERVO_OUTPUT_RAW (no HIL_ACTUATOR_CONTROLS)")
+    if commands.shape[0] < MIN_COMMANDS:
         raise LogDataError(
-            f"{name}: {commands.shape[0]} actuator commands (HIL_ACTUATOR_CONTROLS); a "
-            "manoeuvre needs the autopilot's own log of a run"
+            f"{name}: {commands.shape[0]} actuator commands (HIL_ACTUATOR_CONTROLS or "
+            "SERVO_OUTPUT_RAW); a manoeuvre needs the autopilot's own log of a run, or a "
+            "ground station's with SERVO_OUTPUT_RAW at the control rate"
         )
     h_usec = float(np.median(np.diff(commands[:, 0])))
     grid = np.arange(commands[0, 0], commands[-1, 0] + 0.5 * h_usec, h_usec)
     # Commands are held until the next one: the zero-order hold.
     held = np.clip(np.searchsorted(commands[:, 0], grid, side="right") - 1, 0, len(commands) - 1)
     fresh = (grid - commands[held, 0]) <= 2.0 * h_usec
-    notes = list(parse_notes)
     notes += [
         f"{kind}: {n} value(s) dropped or clamped" for kind, n in sorted(recorder.issues.items())
     ]

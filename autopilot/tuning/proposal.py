@@ -11,7 +11,8 @@ What is proposed, and from what:
 - SPD_KP, SPD_KI, SPD_KD, SPD_FORM: the speed design on the chosen speed model
   linearised at the design speed;
 - CRUISE_THROTTLE: the throttle the speed model needs for CRUISE_SPEED in steady
-  state, the feed-forward the speed PID adds its output to.
+  state, the feed-forward the speed PID adds its output to (in percent, as the
+  parameter and ArduPilot Rover's have it).
 A loop whose model is not usable gets no proposal, and the result says why.
 Values outside the parameter table's ranges are refused, not clamped.
 """
@@ -205,7 +206,7 @@ def propose(series: Series, settings: TuneSettings | None = None) -> Proposal:
             params,
             refused,
             "CRUISE_THROTTLE",
-            speed_model.cruise_throttle(settings.cruise_speed_mps),
+            100.0 * speed_model.cruise_throttle(settings.cruise_speed_mps),  # a percentage
         )
     else:
         refused += [f"speed: {i.text}" for i in speed_model.issues]
