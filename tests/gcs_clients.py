@@ -1,7 +1,8 @@
 """Real ground-station software against the real processes: a launcher and MAVProxy, headless.
 
 `Boat` starts `python -m autopilot` and then `python -m sitl` in real time (or
-sped up), as `sitl.run` does: the simulator only once the autopilot listens.
+sped up, another boat with `sim_args=["--config", FILE]`), as `sitl.run` does:
+the simulator only once the autopilot listens.
 `MavProxy` runs `.venv/bin/mavproxy.py` with its console on pipes: commands go
 to its stdin, a thread collects its stdout, and `expect` waits for a line
 matching a pattern, always with a deadline. Every process is stopped on the way
@@ -53,6 +54,7 @@ class Boat:
         speedup: float = 1.0,
         autopilot_args: Sequence[str] = (),
         config_text: str | None = None,
+        sim_args: Sequence[str] = (),
     ) -> None:
         self.work = work
         work.mkdir(parents=True, exist_ok=True)
@@ -83,7 +85,7 @@ class Boat:
         self.sim = subprocess.Popen(
             [
                 sys.executable, "-m", "sitl", "--connect", f"udpout:127.0.0.1:{self.sim_port}",
-                "--speedup", repr(speedup),
+                "--speedup", repr(speedup), *sim_args,
             ],
             cwd=REPO, stdout=self.sim_out, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip

@@ -143,3 +143,19 @@ def test_encode_of_every_message_object_is_byte_identical_to_pymavlink():
         assert ours == theirs, spec.name
     battery = dialect.MAVLink_battery_status_message(0, 0, 0, 2500, [4000] * 10, -1, -1, -1, 80)
     assert bytes(Parser().feed(enc.encode(battery))[0].get_msgbuf())[7:10] == b"\x93\x00\x00"
+
+
+def test_a_real32_parameter_reads_as_the_decimal_that_was_set() -> None:
+    """PARAM_VALUE carries a float32: 0.03 arrives as 0.029999999329..., shown as 0.03."""
+    import struct
+
+    from drivers.mavlink import real32_decimal
+
+    for value in (0.03, 4.494, 61.76, 1e-7, 0.0, -2.5, 255.0, 1.0 / 3.0):
+        as32 = struct.unpack("<f", struct.pack("<f", value))[0]
+        decimal = real32_decimal(as32)
+        assert struct.unpack("<f", struct.pack("<f", decimal))[0] == as32
+        assert len(repr(decimal)) <= len(repr(value))
+    assert real32_decimal(0.029999999329447746) == 0.03
+    assert real32_decimal(float("inf")) == float("inf")
+    assert real32_decimal(1e39) == 1e39

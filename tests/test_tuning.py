@@ -272,7 +272,7 @@ def test_a_log_without_commands_is_a_clear_error(tmp_path: Path) -> None:
         ([str(telemetry_only)], "actuator commands"),
         ([str(empty)], "empty file"),
         ([str(tmp_path / "missing.tlog")], "no such file"),
-        (["--connect", "udpin:127.0.0.1:14550"], "not available yet"),
+        (["--connect", "udpin:127.0.0.1:14550", str(empty)], "not both"),
     ):
         proc = subprocess.run(
             [sys.executable, "-m", "autopilot.tune", *args],

@@ -44,7 +44,6 @@ async def ask(question: str, abort: Abort) -> bool:
         await asyncio.wait(waiting, return_when=asyncio.FIRST_COMPLETED)
     finally:
         aborted.cancel()
-    if not answer.done():
-        print()
-        return False
-    return answer.result().strip().lower() in YES
+    if not answer.done() or not answer.result().endswith("\n"):
+        print()  # the question's line ends here when no answer ended it
+    return answer.done() and answer.result().strip().lower() in YES

@@ -48,7 +48,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -61,9 +61,11 @@ from autopilot.tune_live.abort import Abort, manoeuvre_refusal, text_refusal
 from autopilot.tune_live.console import ask
 from autopilot.tune_live.plan import Plan
 from autopilot.tune_live.station import GCS_COMPID, Station, StationError
+from autopilot.tuning.design import Gains
 from autopilot.tuning.logdata import LogData
 from autopilot.tuning.proposal import Proposal
 from autopilot.tuning.report import PARAM_ORDER
+from autopilot.tuning.step_check import FlownStep, StepComparison, compare_steps
 from drivers.errors import JetpilotError
 from drivers.links import Link, LinkError, open_link
 
@@ -131,6 +133,8 @@ class LiveTune:
         self.rates_changed = False
         self.touched = False  # a mode or arming command was sent
         self.manoeuvre_wall_s = 0.0
+        self.t0_usec = 0  # the vehicle's clock when the manoeuvre started
+        self.course_rad = 0.0
 
     @property
     def vehicle(self) -> Any:
@@ -226,7 +230,8 @@ class LiveTune:
     async def _steps(self, plan: Plan) -> None:
         station, v = self.station, self.vehicle
         course = v.yaw_rad or 0.0
-        t0 = v.time_usec
+        t0 = self.t0_usec = v.time_usec
+        self.course_rad = course
         wall0 = time.monotonic()
         self.say(
             f"manoeuvre: {plan.duration_s:.0f} s on course {math.degrees(course) % 360:03.0f} deg"
@@ -426,9 +431,17 @@ async def _steps(
         data, proposal = await asyncio.to_thread(analyse, log)
     except JetpilotError as exc:  # the session's log holds no usable manoeuvre
         return EXIT_STOPPED, f"stopped: {exc}; gains unchanged"
-    live: dict[str, Any] = {"tlog": str(log), "old": dict(tune.old), "written": None}
+    checks = await asyncio.to_thread(_step_checks, tune, data, proposal)
+    live: dict[str, Any] = {
+        "tlog": str(log),
+        "old": dict(tune.old),
+        "steps_flown": [_finite(asdict(c)) for c in checks],
+        "written": None,
+    }
     if not options.json:
         show(proposal, data, log, None)
+        for line in _check_lines(tune, checks):
+            print(line)
         _compare(tune, proposal)
     code = EXIT_DONE if proposal.complete else EXIT_REFUSED
     if not proposal.params:
@@ -457,6 +470,59 @@ def _why(abort: Abort, exc: Exception) -> str:
     return f"aborted: {exc}" if abort.set else f"stopped: {exc}"
 
 
+def flown_steps(plan: Plan, t0_usec: int, course_rad: float) -> list[FlownStep]:
+    """The plan's heading steps (not its speed steps) on the vehicle's clock."""
+    ends = [s.at_s for s in plan.steps[1:]] + [plan.duration_s]
+    out = []
+    for before, step, end in zip(plan.steps, plan.steps[1:], ends[1:], strict=False):
+        if step.heading_offset_deg != before.heading_offset_deg:
+            out.append(
+                FlownStep(
+                    t0_usec * 1e-6 + step.at_s,
+                    course_rad + math.radians(before.heading_offset_deg),
+                    course_rad + math.radians(step.heading_offset_deg),
+                    step.speed_mps,
+                    end - step.at_s,
+                )
+            )
+    return out
+
+
+def _step_checks(tune: LiveTune, data: LogData, proposal: Proposal) -> list[StepComparison]:
+    """The zig-zag's steps as flown with the vehicle's gains, against the model's prediction."""
+    old = tune.old
+    return compare_steps(
+        data.series,
+        proposal.heading_model,
+        flown_steps(tune.options.plan, tune.t0_usec, tune.course_rad),
+        Gains(old["HDG_KP"], old["HDG_KI"], old["HDG_KD"]),
+        int(old["HDG_FORM"]),
+        proposal.settings,
+    )
+
+
+def _finite(values: dict[str, Any]) -> dict[str, Any]:
+    """Numbers for JSON, which has no inf or NaN: those become null."""
+    return {
+        k: (round(v, 4) if math.isfinite(v) else None) if isinstance(v, float) else v
+        for k, v in values.items()
+    }
+
+
+def _check_lines(tune: LiveTune, checks: list[StepComparison]) -> list[str]:
+    old = tune.old
+    gains = f"HDG_KP {old['HDG_KP']:g}, HDG_KI {old['HDG_KI']:g}, HDG_KD {old['HDG_KD']:g}"
+    lines = [f"the zig-zag as flown with the gains it had ({gains}), measured and predicted:"]
+    for c in checks:
+        lines.append(
+            f"  {c.step_deg:g} deg steps at {c.speed_mps:.2f} m/s ({c.steps}): overshoot "
+            f"{c.measured_overshoot_pct:.1f} % measured, {c.predicted_overshoot_pct:.1f} % "
+            f"predicted; 90 % rise {c.measured_rise_s:.2f} s measured, "
+            f"{c.predicted_rise_s:.2f} s predicted"
+        )
+    return lines if checks else []
+
+
 def _compare(tune: LiveTune, proposal: Proposal) -> None:
     for name in PARAM_ORDER:
         if name in proposal.params:
@@ -479,6 +545,8 @@ def run_live(options: LiveOptions, analyse: Analyse, show: Show, prog: str) -> i
     code, line = asyncio.run(_main(options, analyse, show))
     if code in (EXIT_DONE, EXIT_REFUSED):
         say(line, options)
+    elif code == EXIT_USAGE:
+        print(f"{prog}: error: {line}", file=sys.stderr)
     else:
         print(f"{prog}: {line}", file=sys.stderr)
     return code

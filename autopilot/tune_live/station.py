@@ -29,7 +29,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from autopilot.tlog import LinkLog
 from drivers.errors import JetpilotError
 from drivers.links import Link
-from drivers.mavlink import Encoder, MAVLinkMessage, Parser, to_message
+from drivers.mavlink import Encoder, MAVLinkMessage, Parser, real32_decimal, to_message
 
 GCS_COMPID = mav.MAV_COMP_ID_MISSIONPLANNER  # 190, as MAVProxy and the scenario runner
 AUTOPILOT_COMPID = 1
@@ -197,7 +197,7 @@ class Station:
             self.send(request)
             value = await self.wait_for(lambda m: _param_of(m) == name, REPLY_TIMEOUT_S)
             if value is not None:
-                return float(value.param_value)
+                return real32_decimal(float(value.param_value))
         raise StationError(f"{name}: no PARAM_VALUE in {TRIES} tries of {REPLY_TIMEOUT_S:g} s")
 
     async def set_param(self, name: str, value: float) -> None:

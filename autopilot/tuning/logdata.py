@@ -48,7 +48,7 @@ from autopilot.servo_channels import command_of_servo_us
 from autopilot.tuning.series import FloatArray, Series
 from drivers.errors import JetpilotError
 from drivers.hil import decode_actuators, decode_gps, decode_rpm, decode_sensor
-from drivers.mavlink import RawPacket, to_message
+from drivers.mavlink import RawPacket, real32_decimal, to_message
 from drivers.samples import ActuatorCommand
 
 MAX_GAP_S = 1.0  # a measurement further than this from a grid sample leaves it NaN
@@ -145,7 +145,7 @@ class Recorder:
         if kind == "PARAM_VALUE":
             name = str(msg.param_id).rstrip("\x00")
             if math.isfinite(msg.param_value):
-                self.params[name] = float(msg.param_value)
+                self.params[name] = real32_decimal(float(msg.param_value))
             return
         t = int(msg.time_boot_ms) * 1000
         self._last_boot_usec = max(self._last_boot_usec, t)
@@ -165,9 +165,10 @@ class Recorder:
         if command is None:
             self.issue("servo_out_of_range")
             return
-        # time_usec wraps every 71 minutes: the stamp nearest the boot clock seen so far.
+        # time_usec wraps every 71.6 minutes: of t + n 2^32 (n >= 0), the one nearest the
+        # boot clock seen so far (time_boot_ms wraps only after 49 days).
         t = int(msg.time_usec)
-        t += (self._last_boot_usec - t + USEC_WRAP // 2) // USEC_WRAP * USEC_WRAP
+        t += max(0, (self._last_boot_usec - t + USEC_WRAP // 2) // USEC_WRAP) * USEC_WRAP
         self._last_boot_usec = max(self._last_boot_usec, t)
         self.servo.append((t, *command))
 

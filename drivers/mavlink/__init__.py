@@ -16,6 +16,7 @@ from drivers.mavlink.codec import (
     Parser,
     ParseStats,
     RawPacket,
+    real32_decimal,
     to_message,
 )
 from drivers.mavlink.signing import REPLAYED, Signing
@@ -44,6 +45,7 @@ __all__ = [
     "RawPacket",
     "Signing",
     "dialect",
+    "real32_decimal",
     "spec",
     "to_message",
 ]

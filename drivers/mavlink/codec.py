@@ -13,6 +13,7 @@ tail is kept for the next call.
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -337,3 +338,24 @@ def to_message(raw: RawPacket) -> MAVLinkMessage:
         spec.msgid, raw.buf[2], raw.buf[3], raw.buf[1], raw.seq, raw.sysid, raw.compid
     )
     return msg
+
+
+
+def real32_decimal(value: float) -> float:
+    """The shortest decimal that is the same float32: a PARAM_VALUE's 0.029999999329 is the
+    0.03 a user set, as ground stations show it. Out of float32's range: unchanged."""
+    if not math.isfinite(value) or abs(value) > _REAL32_MAX:
+        return value
+    as32 = _real32(value)
+    for digits in range(1, 10):  # nine significant digits always round-trip a float32
+        candidate = float(f"{as32:.{digits}g}")
+        if _real32(candidate) == as32:
+            return candidate
+    return as32
+
+
+_REAL32_MAX = 3.4028234663852886e38
+
+
+def _real32(value: float) -> float:
+    return float(struct.unpack("<f", struct.pack("<f", value))[0])
