@@ -38,10 +38,8 @@ def test_the_default_plan_is_the_offline_scenarios_manoeuvre() -> None:
     # +20 deg at 2 m/s for 7 s is the farthest the ideal track goes aside, to starboard only.
     assert room.starboard_m == pytest.approx(2.0 * 7.0 * math.sin(math.radians(20.0)))
     assert room.port_m == 0.0
-    travelled = sum(
-        s.speed_mps * (end - s.at_s)
-        for s, end in zip(plan.steps, [t.at_s for t in plan.steps[1:]] + [plan.duration_s])
-    )
+    ends = [t.at_s for t in plan.steps[1:]] + [plan.duration_s]
+    travelled = sum(s.speed_mps * (end - s.at_s) for s, end in zip(plan.steps, ends, strict=True))
     assert 0.95 * travelled < room.ahead_m < travelled
 
 

@@ -1,4 +1,4 @@
-"""The live tune against the real processes: `python -m autopilot.tune --connect` as a ground station.
+"""The live tune against the real processes: `python -m autopilot.tune --connect`, a ground station.
 
 One boat for the module: the real autopilot and the real simulator playing the
 heavy boat (configs/boats/heavy.toml) at 10x real time, its ground-station link
