@@ -73,6 +73,11 @@ def build_parser() -> ArgumentParser:
         metavar="FILE.toml",
         help="take home, environment, faults and seed from a scenario file",
     )
+    parser.add_argument(
+        "--boat",
+        metavar="FILE.toml",
+        help="the simulated boat (python -m sitl --config), e.g. configs/boats/heavy.toml",
+    )
     parser.add_argument("--seed", type=int, metavar="N", help="the simulator's seed")
     parser.add_argument(
         "--gcs",
@@ -113,6 +118,8 @@ def _run(argv: Sequence[str] | None, stop: threading.Event) -> int:
         fail(PROG, f"--sim-port: {args.sim_port} is not a port")
     if args.scenario:
         _check_scenario(args.scenario)
+    if args.boat and not Path(args.boat).is_file():
+        fail(PROG, f"--boat {args.boat}: no such file")
     autopilot_args = [
         "-m",
         "autopilot",
@@ -135,6 +142,8 @@ def _run(argv: Sequence[str] | None, stop: threading.Event) -> int:
     ]
     if args.scenario:
         sim_args += ["--scenario", args.scenario]
+    if args.boat:
+        sim_args += ["--config", args.boat]
     if args.seed is not None:
         sim_args += ["--seed", str(args.seed)]
     if args.truth:

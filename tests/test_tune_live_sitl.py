@@ -11,12 +11,14 @@ of the boat's time, about 11 s here), enough for two speed bins of the heading m
 The heavy boat's Nomoto model at 1.5 m/s is K 0.59 rad/s, T 0.91 s (README, "Two more
 boats", from the simulator's own HIL log through the offline path).
 
-Cost: about 35 s (the processes' start, the pre-arm checks, the aborted start,
-one manoeuvre, the identification and the design).
+Cost: about 35 s (the processes' start, the pre-arm checks, the aborted start, a
+refused write, one manoeuvre, the identification and the design twice: live and
+offline from the session's tlog).
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 import os
@@ -32,6 +34,12 @@ from autopilot_harness import REPO, free_udp_port
 from gcs_clients import Boat
 from pymavlink import mavutil
 
+from autopilot.tune_live.abort import Abort
+from autopilot.tune_live.plan import build_plan
+from autopilot.tune_live.session import LiveOptions, LiveTune, Stopped
+from autopilot.tune_live.station import Station
+from drivers.links import open_link
+
 pytestmark = pytest.mark.timeout(180)
 SPEEDUP = 10.0
 HEAVY = REPO / "configs" / "boats" / "heavy.toml"
@@ -44,7 +52,7 @@ GAINS = ("HDG_KP", "HDG_KI", "HDG_KD", "SPD_KP", "SPD_KI", "CRUISE_THROTTLE")
 GUIDED, MANUAL = 15, 0
 
 
-class Station:
+class GroundStation:
     """The other ground station: pymavlink, system 254."""
 
     def __init__(self, port: int) -> None:
@@ -106,7 +114,7 @@ def test_a_mode_change_by_another_station_aborts_at_once_and_keeps_the_gains(
     boat: tuple[Boat, int], tmp_path: Path
 ) -> None:
     _, port = boat
-    other = Station(port)
+    other = GroundStation(port)
     try:
         before = {name: other.param(name) for name in GAINS}
         proc = tune(port, tmp_path / "aborted.tlog")
@@ -125,6 +133,42 @@ def test_a_mode_change_by_another_station_aborts_at_once_and_keeps_the_gains(
         assert "writing" not in out and "manoeuvre: " in out
         other.wait_mode(MANUAL, timeout_s=2.0)  # the user's mode is left alone
         assert {name: other.param(name) for name in GAINS} == before
+    finally:
+        other.close()
+
+
+def test_a_refused_gain_puts_back_the_ones_already_written(
+    boat: tuple[Boat, int], tmp_path: Path
+) -> None:
+    """The writer of the session on its own: SPD_KP 99 is out of its range (0..10), the
+    vehicle keeps its value and says why, and HDG_KP, written just before, gets its old
+    value back."""
+    _, port = boat
+
+    async def write() -> tuple[str, dict[str, float]]:
+        link = await open_link(f"udpout:127.0.0.1:{port}")
+        station = Station(link, 255)
+        options = LiveOptions(f"udpout:127.0.0.1:{port}", build_plan(), tmp_path / "unused")
+        live = LiveTune(station, options, Abort(wake=station.wake))
+        tasks = [asyncio.create_task(station.read_forever()),
+                 asyncio.create_task(station.heartbeat_forever())]  # fmt: skip
+        try:
+            await live.connect()
+            with pytest.raises(Stopped) as stopped:
+                await live.write({"HDG_KP": live.old["HDG_KP"] + 1.0, "SPD_KP": 99.0})
+            return str(stopped.value), dict(live.old)
+        finally:
+            for task in tasks:
+                task.cancel()
+            link.close()
+
+    reason, old = asyncio.run(write())
+    assert "SPD_KP=99 not stored" in reason and "outside [0, 10]" in reason, reason
+    assert f"the old gains are back: HDG_KP={old['HDG_KP']:g}" in reason, reason
+    other = GroundStation(port)
+    try:
+        assert other.param("HDG_KP") == pytest.approx(old["HDG_KP"])
+        assert other.param("SPD_KP") == pytest.approx(old["SPD_KP"])
     finally:
         other.close()
 
@@ -152,7 +196,7 @@ def test_the_live_tune_flies_identifies_the_heavy_boat_and_writes_verified_gains
         assert step["measured_rise_s"] == pytest.approx(step["predicted_rise_s"], rel=0.15)
     written = result["live"]["written"]
     assert written == result["params"]
-    other = Station(port)
+    other = GroundStation(port)
     try:
         for name, value in written.items():
             assert other.param(name) == pytest.approx(value, rel=1e-6), name

@@ -74,6 +74,7 @@ EXIT_DONE, EXIT_REFUSED, EXIT_USAGE, EXIT_STOPPED = 0, 1, 2, 3
 SETTINGS = ("CTRL_TS", "WP_SPEED", "CRUISE_SPEED", "NOZZLE_MAX", "NOZZLE_SLEW", "HDG_SP_SLEW")
 DEFAULT_GCS_SYSID = 255
 RESEND_S = 1.0  # the current target again, in case a datagram was lost (wall seconds)
+FAILSAFE_TEXT_WAIT_S = 0.3  # after a mode change, for the failsafe line that explains it
 MODE_WAIT_S = 3.0  # for the heartbeat that shows a mode or arming change (wall seconds)
 POSITION_RATE_US = 100_000
 ROOM_MARGIN_M = 20.0  # asked for on top of the ideal track's box
@@ -130,6 +131,7 @@ class LiveTune:
         self.start_mode: int | None = None
         self.armed_by_us = False
         self.flying = False
+        self.said: str | None = None  # a failsafe's STATUSTEXT after the abort
         self.rates_changed = False
         self.touched = False  # a mode or arming command was sent
         self.manoeuvre_wall_s = 0.0
@@ -223,6 +225,14 @@ class LiveTune:
         stop_watch = station.listen(self._watch)
         try:
             await self._steps(plan)
+        except Stopped:
+            if self.said is None and self.abort.set and not self._lost():
+                # A failsafe changes the mode and says why in the same tick: the line
+                # for the user names it, though the heartbeat came first.
+                await station.wait_for(lambda m: self.said is not None, FAILSAFE_TEXT_WAIT_S)
+            if self.said is not None and self.said != self.abort.reason:
+                raise Stopped(f"{self.abort.reason}; {self.said}") from None
+            raise
         finally:
             stop_watch()
             self.flying = False
@@ -260,6 +270,8 @@ class LiveTune:
             reason = manoeuvre_refusal(self.vehicle.mode, self.vehicle.armed)
         elif kind == "STATUSTEXT":
             reason = text_refusal(self.station.last_text)
+            if reason is not None and self.abort.set and self.said is None:
+                self.said = reason  # why the mode changed, when a failsafe changed it
         else:
             return
         if reason is not None:

@@ -22,7 +22,7 @@ import contextlib
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -56,7 +56,6 @@ class VehicleState:
     yaw_rad: float | None = None
     position: bool = False  # GLOBAL_POSITION_INT with a position
     prearm_ok: bool = False  # SYS_STATUS's PREARM_CHECK bit
-    texts: list[tuple[int, str]] = field(default_factory=list)  # STATUSTEXT, not yet taken
 
 
 Listener = Callable[[MAVLinkMessage], None]
@@ -228,10 +227,6 @@ class Station:
             )
         )  # fmt: skip
 
-    def take_texts(self) -> list[tuple[int, str]]:
-        texts, self.vehicle.texts = self.vehicle.texts, []
-        return texts
-
     # --- what the vehicle says, checked -------------------------------------------------------
 
     def _drop(self, reason: str) -> None:
@@ -265,7 +260,6 @@ class Station:
         if kind == "STATUSTEXT":
             text = _text(msg.text)
             if text:
-                v.texts.append((int(msg.severity), text))
                 self.texts_heard += 1
                 self.last_text = text
         elif kind == "PARAM_VALUE":
