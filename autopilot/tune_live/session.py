@@ -60,7 +60,7 @@ from autopilot.tlog import TlogWriter
 from autopilot.tune_live.abort import Abort, manoeuvre_refusal, text_refusal
 from autopilot.tune_live.console import ask
 from autopilot.tune_live.plan import Plan
-from autopilot.tune_live.station import GCS_COMPID, Station, StationError
+from autopilot.tune_live.station import GCS_COMPID, Station, StationError, VehicleState
 from autopilot.tuning.design import Gains
 from autopilot.tuning.logdata import LogData
 from autopilot.tuning.proposal import Proposal
@@ -129,8 +129,6 @@ class LiveTune:
         self.abort = abort
         self.old: dict[str, float] = {}  # the vehicle's values before the tune
         self.start_mode: int | None = None
-        self.armed_by_us = False
-        self.flying = False
         self.said: str | None = None  # a failsafe's STATUSTEXT after the abort
         self.rates_changed = False
         self.touched = False  # a mode or arming command was sent
@@ -139,7 +137,7 @@ class LiveTune:
         self.course_rad = 0.0
 
     @property
-    def vehicle(self) -> Any:
+    def vehicle(self) -> VehicleState:
         return self.station.vehicle
 
     def say(self, line: str) -> None:
@@ -171,7 +169,7 @@ class LiveTune:
 
     def _state(self) -> str:
         v = self.vehicle
-        mode = MODE_NAMES.get(v.mode, f"mode {v.mode}")
+        mode = "no mode yet" if v.mode is None else MODE_NAMES.get(v.mode, f"mode {v.mode}")
         heading = math.degrees(v.yaw_rad or 0.0) % 360.0
         return f"{'armed' if v.armed else 'disarmed'}, {mode}, heading {heading:03.0f} deg"
 
@@ -211,7 +209,6 @@ class LiveTune:
                 )
             self.touched = True
             await station.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, what="arming")
-            self.armed_by_us = True
             if not await self._until(lambda: v.armed, MODE_WAIT_S):
                 raise Stopped("arming was accepted but the vehicle does not say it is armed")
             self.say("armed")
@@ -221,7 +218,6 @@ class LiveTune:
         station.set_interval(mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, POSITION_RATE_US)
         self.rates_changed = True
         await self._mode(GUIDED)
-        self.flying = True
         stop_watch = station.listen(self._watch)
         try:
             await self._steps(plan)
@@ -235,7 +231,6 @@ class LiveTune:
             raise
         finally:
             stop_watch()
-            self.flying = False
 
     async def _steps(self, plan: Plan) -> None:
         station, v = self.station, self.vehicle

@@ -170,9 +170,7 @@ class Station:
                     self.target, AUTOPILOT_COMPID, command, confirmation, *values
                 )
             )
-            ack = await self.wait_for(
-                lambda m: m.get_type() == "COMMAND_ACK" and m.command == command, REPLY_TIMEOUT_S
-            )
+            ack = await self.wait_for(lambda m: self._our_ack(m, command), REPLY_TIMEOUT_S)
             if ack is None:
                 continue
             if ack.result == mav.MAV_RESULT_ACCEPTED:
@@ -180,6 +178,14 @@ class Station:
             reason = await self._reason_since(said) or _result_name(ack.result)
             raise StationError(f"{what} refused: {reason}")
         raise StationError(f"{what}: no COMMAND_ACK in {TRIES} tries of {REPLY_TIMEOUT_S:g} s")
+
+    def _our_ack(self, msg: MAVLinkMessage, command: int) -> bool:
+        """A COMMAND_ACK of `command` for us (target 0: a vehicle that does not say whom)."""
+        return (
+            msg.get_type() == "COMMAND_ACK"
+            and msg.command == command
+            and msg.target_system in (0, self.encoder.sysid)
+        )
 
     async def _reason_since(self, said: int) -> str | None:
         """The vehicle's newest STATUSTEXT since `texts_heard` was `said`: a refusal's reason
