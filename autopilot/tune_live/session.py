@@ -390,6 +390,7 @@ async def _session(
         link,
         options.source_system or DEFAULT_GCS_SYSID,
         writer.link("gcs", options.url, lambda: (station.encoder.sysid, GCS_COMPID)),
+        note=lambda line: say(line, options),
     )
     abort = Abort(wake=station.wake)
     tune = LiveTune(station, options, abort)
@@ -430,6 +431,9 @@ async def _steps(
         return EXIT_STOPPED, f"{_why(abort, exc)}; {await tune.rest()}; gains unchanged"
     rest = await tune.rest()
     tune.say(f"manoeuvre done in {tune.manoeuvre_wall_s:.1f} s of wall time; {rest}")
+    if tune.station.damaged or tune.station.dropped:
+        dropped = sum(tune.station.dropped.values())
+        tune.say(f"the link: {tune.station.damaged} damaged packets, {dropped} bad values dropped")
     # The manoeuvre on disk, from the connection to the rest: the offline path reads it.
     tune.station.log = None
     writer.close()

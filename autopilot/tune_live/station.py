@@ -62,11 +62,18 @@ Listener = Callable[[MAVLinkMessage], None]
 
 
 class Station:
-    def __init__(self, link: Link, sysid: int, log: LinkLog | None = None) -> None:
+    def __init__(
+        self,
+        link: Link,
+        sysid: int,
+        log: LinkLog | None = None,
+        note: Callable[[str], None] = lambda line: None,
+    ) -> None:
         self.link = link
         self.encoder = Encoder(sysid, GCS_COMPID)
-        self.parser = Parser(stream=link.stream)
+        self.parsers: dict[object, Parser] = {}  # one per peer: a stream's tail is its own
         self.log = log
+        self.note = note  # a line for the user, once per kind of bad input
         self.vehicle = VehicleState()
         self.dropped: dict[str, int] = {}  # messages refused by `_take`, by reason
         self.other_vehicles: set[int] = set()
@@ -80,10 +87,14 @@ class Station:
 
     async def read_forever(self) -> None:
         while not self.link.closed:
-            data = await self.link.recv(0.5)
-            if data is None:
+            got = await self.link.recv_from(0.5)
+            if got is None:
                 continue
-            for raw in self.parser.feed_raw(data):
+            data, peer = got
+            parser = self.parsers.get(peer)
+            if parser is None:
+                parser = self.parsers[peer] = Parser(stream=self.link.stream)
+            for raw in parser.feed_raw(data):
                 if self.log is not None:
                     self.log.write(raw.buf)
                 self._take(to_message(raw))
@@ -236,7 +247,14 @@ class Station:
     # --- what the vehicle says, checked -------------------------------------------------------
 
     def _drop(self, reason: str) -> None:
+        if reason not in self.dropped:
+            self.note(f"from the vehicle: {reason}: dropped (and counted from now on)")
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+    @property
+    def damaged(self) -> int:
+        """Packets the parsers dropped (bad CRC, truncated, unknown...)."""
+        return sum(p.stats.bad_total for p in self.parsers.values())
 
     def _take(self, msg: MAVLinkMessage) -> None:
         src = msg.get_srcSystem()
@@ -250,6 +268,8 @@ class Station:
             if v.sysid is None:
                 v.sysid = src
             elif src != v.sysid:
+                if src not in self.other_vehicles:
+                    self.note(f"another vehicle on the link, system {src}: ignored")
                 self.other_vehicles.add(src)
                 return
             if not msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
