@@ -263,7 +263,9 @@ def test_loiter_in_wind_current_and_waves_does_not_orbit(loiter_storm: dict[str,
 
 @pytest.mark.xfail(
     strict=True,
-    reason="issue 13's storm targets (<= 4 m, RMS < 2 m, <= 2 reversals/min) are not met yet",
+    reason="issue 13's storm targets (<= 4 m, RMS < 2 m, <= 2 reversals/min) are not met: with"
+    " the current across the wind no heading lets the jet hold the boat still"
+    " (python -m sitl.station_physics), and the rest-and-return keeper drifts too far",
 )
 def test_loiter_in_wind_current_and_waves_stays_close(loiter_storm: dict[str, Any]) -> None:
     assert loiter_storm["loiter_max_distance_m"] <= 4.0

@@ -29,6 +29,7 @@ from sitl.hull import (
     wind_forces,
     wrap_pi,
 )
+from sitl.station_physics import equilibria
 from sitl.validate import (
     check_bucket,
     check_no_thrust,
@@ -353,3 +354,19 @@ def test_compiled_step_agrees_with_its_python_source(config: BoatConfig, model: 
         turned = max(turned, abs(a[5]))
     assert worst < 1e-12
     assert turned > 0.5  # the manoeuvre turns hard
+
+
+def test_the_hull_holds_still_with_wind_and_current_in_line_but_not_across(
+    config: BoatConfig,
+) -> None:
+    """Issue 13's storm: a still hold needs the side force of air and water through the
+    jet, within the nozzle's deflection. In line (4.5 m/s wind against a 0.35 m/s
+    current) end-on to the wind it takes 0.09 N and no nozzle; across, every such
+    heading needs more nozzle than the jet has (sitl/station_physics.py)."""
+    wind = {"wind_speed_mps": 4.5, "wind_towards_deg": 0.0, "current_speed_mps": 0.35}
+    in_line = equilibria(config, EnvironmentConfig(current_towards_deg=180.0, **wind))
+    across = equilibria(config, EnvironmentConfig(current_towards_deg=90.0, **wind))
+    held = [e for e in in_line if e.feasible]
+    assert held and min(e.thrust_n for e in held) < 0.1
+    assert across and not any(e.feasible for e in across)
+    assert min(e.nozzle_deg for e in across) > config.nozzle.max_angle_deg
