@@ -46,6 +46,7 @@ from drivers.links import Link, LinkError, UdpLink, open_link
 from drivers.mavlink import Encoder
 from drivers.nmea import open_nmea
 from drivers.nmea.decode import BOOKKEEPING as NMEA_BOOKKEEPING
+from drivers.samples import ImuSample
 from drivers.sinks import ActuatorSink
 from drivers.sources import MEASUREMENTS, SampleBatch, SampleSource
 
@@ -114,6 +115,7 @@ class Autopilot:
         self._said_waiting = False
         self._wall = MonotonicClock()
         self._free_run_from_usec = 0
+        self._last_imu_usec: int | None = None  # hardware: the newest IMU sample's stamp
         self._closed = False
         params.observe(self._on_param)
 
@@ -336,7 +338,32 @@ class Autopilot:
         if self.hil is None:
             # Hardware: the clock is the monotonic clock; the ticks due run right after the
             # samples that arrived, so a command leaves as soon after its data as it can.
-            self.runner.advance_to(self._wall.now_usec())
+            self.runner.advance_to(self._wall.now_usec(), self._early_usec(batch))
+
+    def _ticks_follow_imu(self, period_s: float) -> bool:
+        """[links] tick_with_imu and an IMU sample within the last two periods."""
+        if not self.config.links.tick_with_imu or self._last_imu_usec is None:
+            return False
+        return self._wall.now_usec() - self._last_imu_usec < 2 * period_s * 1e6
+
+    def _early_usec(self, batch: SampleBatch) -> int:
+        """How early a tick may run with this batch's IMU sample ([links] tick_with_imu).
+
+        A tick due before the next IMU sample is expected (one IMU interval from now) would
+        be computed from this sample anyway; run it now instead of at its deadline, so the
+        command leaves with its data, not up to an IMU interval later. The interval is the
+        last one seen, at most a control period; 0 (ticks on their grid) without one.
+        """
+        if not self.config.links.tick_with_imu:
+            return 0
+        newest = max((s.time_usec for s in batch.samples if isinstance(s, ImuSample)), default=None)
+        if newest is None:
+            return 0
+        previous, self._last_imu_usec = self._last_imu_usec, newest
+        if previous is None:
+            return 0
+        interval = newest - previous
+        return interval if 0 < interval <= self.runner.period_usec else 0
 
     def after_delivery(self) -> None:
         """Work a source's peer need not wait for: it runs after the source has answered."""
@@ -356,6 +383,11 @@ class Autopilot:
             delay = deadline - time.monotonic()
             if delay < -period:
                 deadline = time.monotonic()
+            if self._ticks_follow_imu(period):
+                # The IMU's arrivals run the ticks (`deliver`); this timer is the fallback,
+                # half a period late, so a sample arriving just after a deadline is not
+                # beaten to its tick by the timer with the sample before it.
+                delay += 0.5 * period
             await asyncio.sleep(max(0.0, delay))
             self._note_wall()
             self.runner.advance_to(wall.now_usec())

@@ -226,3 +226,21 @@ def test_no_simulator_datagram_raises_freezes_or_jumps_the_vehicle(data: st.Data
     assert (
         rig.runner.stats.ticks - ticks >= (1.0 - 3 * rig.source.clock.jump_usec * 1e-6) / 0.03 - 1
     )
+
+
+def test_a_tick_run_early_with_fresh_data_keeps_its_deadline_and_the_period() -> None:
+    """Hardware's `[links] tick_with_imu`: a tick due within `early_usec` runs now, with the
+    sample just delivered, stamped with its own deadline; the next stays one CTRL_TS on."""
+    rig = Rig(lockstep=False)
+    period = round(rig.params["CTRL_TS"] * 1e6)
+    rig.runner.advance_to(1_000_000)  # the first tick, at once
+    assert [t.time_usec for t in rig.ticks] == [1_000_000]
+    rig.runner.advance_to(1_000_000 + period - 15_000)  # due in 15 ms: not early enough
+    assert len(rig.ticks) == 1
+    rig.runner.advance_to(1_000_000 + period - 15_000, early_usec=20_000)
+    assert [t.time_usec for t in rig.ticks] == [1_000_000, 1_000_000 + period]
+    assert rig.runner.now_usec() == 1_000_000 + period  # the clock at the tick's deadline
+    rig.runner.advance_to(1_000_000 + 2 * period - 25_000, early_usec=20_000)
+    assert len(rig.ticks) == 2  # the next deadline is 25 ms away
+    rig.runner.advance_to(1_000_000 + 2 * period)
+    assert [t.time_usec for t in rig.ticks][-1] == 1_000_000 + 2 * period
