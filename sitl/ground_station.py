@@ -11,7 +11,7 @@ import math
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from drivers.links import UdpLink
+from drivers.links import Link
 from drivers.mavlink import Encoder, MAVLinkMessage, Parser
 
 GCS_SYSID, GCS_COMPID = 255, 190
@@ -22,7 +22,9 @@ GCS_HEARTBEAT = mav.MAVLink_heartbeat_message(
 
 
 class GroundStation:
-    def __init__(self, endpoint: UdpLink) -> None:
+    def __init__(self, endpoint: Link) -> None:
+        """`endpoint`: a listening link (`udpin`: it answers the peer it last heard), or a
+        loopback end to a vehicle in the same process (harness/)."""
         self.endpoint = endpoint
         self.encoder = Encoder(GCS_SYSID, GCS_COMPID)
         self.parser = Parser()

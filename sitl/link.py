@@ -171,15 +171,21 @@ class SimLink:
         """Go on after a pause of `pause_at_s` (SIGUSR1 calls this)."""
         self._resume.set()
 
-    async def _pause_if_due(self, loop: asyncio.AbstractEventLoop) -> None:
-        """Hold the world still at each time of `pause_at_s`, so that a ground station can
-        act at an exact simulated time: the run then does not depend on the machine's speed.
-        """
+    def pause_due(self) -> bool:
+        """Whether the world has reached its next time of `pause_at_s` (each counts once):
+        it then holds still until resumed, so that a ground station can act at an exact
+        simulated time and the run does not depend on the machine's speed."""
         if self.pauses_done >= len(self._pauses):
-            return
+            return False
         if self.world.time_usec < self._pauses[self.pauses_done]:
-            return
+            return False
         self.pauses_done += 1
+        return True
+
+    async def _pause_if_due(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Hold the world still at each time of `pause_at_s` until `resume()`."""
+        if not self.pause_due():
+            return
         print(f"sitl: paused at {self.world.time_usec * 1e-6:.3f} s", file=self._log, flush=True)
         stop = asyncio.ensure_future(self._stop.wait())
         resume = asyncio.ensure_future(self._resume.wait())
@@ -205,13 +211,17 @@ class SimLink:
 
     # ------------------------------------------------------------ pacing
 
-    def _done(self) -> bool:
+    def done(self) -> bool:
+        """Whether the run is over: stopped, or the world at `duration_s`."""
         duration = self.options.duration_s
         if self._stop.is_set():
             return True
         return duration is not None and self.world.time_usec >= round(duration * 1e6)
 
-    def _step(self) -> tuple[bytes, int]:
+    def step_frame(self) -> tuple[bytes, int]:
+        """Step the world one frame under the latest command: the frame's datagram and the
+        time its answer must carry. The pacing loops call it; so does a peer in the same
+        process (harness/), which hands the answer to `take_answer`."""
         frame = self.world.advance(self.command, self.options.frame_usec, self.on_step)
         if self.actuators is not None and frame.rpm:
             self.actuators.after_frame(frame, *self.world.esc_reading())
@@ -228,19 +238,19 @@ class SimLink:
         """
         opts = self.options
         spin, endpoint, after_send = self._spin, self.endpoint, self.after_send
-        while not self._done():
+        while not self.done():
             await self._pause_if_due(loop)
             if self._stop.is_set():
                 return
             if self.actuators is not None and self._answer_usec is not None:
                 self.command = await self.actuators.lockstep_command(self._answer_usec)
-            datagram, expected = self._step()
+            datagram, expected = self.step_frame()
             endpoint.send(datagram)
             first_sent = sent = loop.time()
             if after_send is not None:
                 after_send()
             data = spin.poll(endpoint)
-            if data is not None and self._take_answer(data, expected, loop.time()):
+            if data is not None and self.take_answer(data, expected, loop.time()):
                 self.stats.spin_hits += 1
                 if spin.loop_due():
                     # The loop has not run while the answers came by polling: signals
@@ -250,7 +260,7 @@ class SimLink:
             while True:
                 data = await endpoint.recv(max(0.0, sent + opts.retry_s - loop.time()))
                 now = loop.time()
-                if data is not None and self._take_answer(data, expected, now):
+                if data is not None and self.take_answer(data, expected, now):
                     spin.answered_after(now - first_sent)
                     break
                 if self._stop.is_set():
@@ -279,10 +289,10 @@ class SimLink:
         opts = self.options
         period = opts.frame_usec * 1e-6 / opts.speedup
         deadline = started
-        while not self._done():
+        while not self.done():
             if self.actuators is not None:
                 self.command = self.actuators.realtime_command(self.world.time_usec)
-            datagram, _ = self._step()
+            datagram, _ = self.step_frame()
             if self.stats.frames == 1:
                 # The schedule starts with the first frame: that step may have loaded or
                 # compiled the world's numba code, seconds on a cold cache.
@@ -299,7 +309,7 @@ class SimLink:
                 if self._stop.is_set():
                     return
                 if data is not None:
-                    self._take_answer(data, None, loop.time())
+                    self.take_answer(data, None, loop.time())
             if loop.time() - deadline > period:
                 self.stats.overruns += 1
             if self._answered and loop.time() - self._last_answer > opts.peer_timeout_s:
@@ -312,8 +322,10 @@ class SimLink:
 
     # ------------------------------------------------------------ input
 
-    def _take_answer(self, data: bytes, expected: int | None, now: float) -> bool:
-        """Use the datagram's actuator answers; True if one answers time `expected`."""
+    def take_answer(self, data: bytes, expected: int | None, now: float = 0.0) -> bool:
+        """Use the datagram's actuator answers; True if one answers time `expected`
+        (None: real time, the newest answer wins). `now` is the loop's time, for the
+        peer-silence timeouts."""
         parser = self._parser
         bad_before = dict(parser.stats.bad)
         matched = False

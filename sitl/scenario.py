@@ -358,12 +358,25 @@ class Runner:
         gs = self._gs
         assert gs is not None
         messages = await gs.receive(timeout_s)
+        self._heard(messages)
+        if not messages:  # the simulator holding still silences the telemetry
+            self._poll_sim_log()
+        self._heartbeat_if_due()
+
+    def _heard(self, messages: Sequence[MAVLinkMessage]) -> None:
+        """What one datagram from the vehicle brought, in order (both harnesses)."""
+        gs = self._gs
+        assert gs is not None
         if self._first_frame_wall is None and gs.time_usec > 0:
             self._first_frame_wall = time.monotonic()
         for msg in messages:
             self._observe(msg)
-        if not messages:  # the simulator holding still silences the telemetry
-            self._poll_sim_log()
+
+    def _heartbeat_if_due(self) -> None:
+        """The ground station's heartbeat, once a second of the vehicle's time, unless a
+        `gcs_link_loss` fault has the link down."""
+        gs = self._gs
+        assert gs is not None
         now = gs.time_usec
         if now >= self._next_heartbeat_usec:
             if not self._gcs_link_down(now):
@@ -420,12 +433,27 @@ class Runner:
     def _score(
         self, truth_path: Path, log_dir: Path, wall_time: float, startup: float | None
     ) -> dict[str, Any]:
-        obs = self.observed
         # The autopilot names its summary like its tlog; this run's folder holds one.
         summaries = sorted(log_dir.glob("*.summary.json"))
         summary: dict[str, Any] = {}
         if summaries:
             summary = json.loads(summaries[-1].read_text(encoding="utf-8"))
+        truth: Truth | None = None
+        if truth_path.exists() and truth_path.stat().st_size > 0:
+            truth = read_truth(truth_path)
+        return self._scored(truth, summary, wall_time, startup, str(truth_path))
+
+    def _scored(
+        self,
+        truth: Truth | None,
+        summary: dict[str, Any],
+        wall_time: float,
+        startup: float | None,
+        truth_csv: str | None,
+    ) -> dict[str, Any]:
+        """The run's JSON from the simulator's truth and the autopilot's summary (both
+        harnesses: the in-process one hands them over without files)."""
+        obs = self.observed
         reached = [seq for seq in self.nav_seqs if seq in obs.reached]
         result: dict[str, Any] = {
             "waypoints_total": len(self.nav_seqs),
@@ -434,11 +462,8 @@ class Runner:
         }
         metrics: dict[str, Any] = {}
         end_usec = 0
-        truth: Truth | None = None
-        if truth_path.exists() and truth_path.stat().st_size > 0:
-            truth = read_truth(truth_path)
-            if truth.time_usec.size:
-                end_usec = self._end_usec(int(truth.time_usec[-1]))
+        if truth is not None and truth.time_usec.size:
+            end_usec = self._end_usec(int(truth.time_usec[-1]))
         if truth is not None and truth.time_usec.size and obs.engaged_usec is not None:
             metrics = self._metrics(truth, obs.engaged_usec, end_usec)
             metrics |= self._startup(truth, summary)
@@ -459,7 +484,7 @@ class Runner:
         result["reached_at_s"] = {
             str(s): round(t * 1e-6, 3) for s, t in sorted(obs.reached.items())
         }
-        result["truth_csv"] = str(truth_path)
+        result["truth_csv"] = truth_csv
         if self.failure is not None:
             result["failure"] = self.failure
         return result
