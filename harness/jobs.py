@@ -1,0 +1,142 @@
+"""The jobs of a sweep: one deterministic scenario run each, named by a hash of its inputs.
+
+A job is a base scenario, a seed and a value for every swept name. It runs as a
+scenario file of its own, written into a temporary folder that is the job's
+alone (with a copy of the boat's config when boat keys are swept) and removed
+after it; through the in-process harness it uses no port at all. The same job
+always gives the same metrics, so its id (a hash of the scenario file's bytes,
+the seed and the values) is what `--resume` looks for among the rows done.
+
+A job's row is its inputs, every key of the scenario JSON (lists and tables as
+JSON text), its wall time, its status ("ok", or the failure's one-line reason),
+the host it ran on, how many attempts it took and the harness.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import socket
+import tempfile
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from drivers.tomlconfig import read_toml
+from harness.knobs import BOAT, ENVIRONMENT, apply
+from harness.run import run_scenario
+from harness.sweep import Sweep
+from sitl.config import DEFAULT_CONFIG_PATH, load_boat_config
+
+# Keys of the scenario JSON that name files of the run: a batch keeps none of them.
+FILE_KEYS = ("tlog", "truth_csv")
+OK = "ok"
+
+
+@dataclass(frozen=True)
+class Job:
+    job_id: str
+    scenario: str  # as the sweep file names it
+    scenario_path: str
+    seed: int
+    values: dict[str, float | int]  # every swept name
+    sample: int | None  # which random sample (sea state), None without [random]
+
+
+def expand(sweep: Sweep) -> list[Job]:
+    """Every job of the sweep, in a fixed order: scenario, grid point, sample, seed."""
+    samples = sweep.sample_points()
+    jobs = []
+    for name, path in sweep.scenarios:
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        base_seed = read_toml(path).get("seed", 0)
+        seeds = (sweep.seeds if isinstance(sweep.seeds, tuple)
+                 else tuple(base_seed + k for k in range(sweep.seeds)))  # fmt: skip
+        for point in sweep.grid_points():
+            for index, sample in enumerate(samples):
+                for seed in seeds:
+                    values = {**point, **sample}
+                    key = json.dumps([digest, seed, sorted(values.items())], default=float)
+                    job_id = hashlib.sha256(key.encode()).hexdigest()[:16]
+                    jobs.append(Job(job_id, name, str(path), seed, values,
+                                    index if sweep.random else None))  # fmt: skip
+    return jobs
+
+
+def materialize(job: Job, sweep: Sweep, folder: Path) -> Path:
+    """The job's scenario file in `folder`: the base with the seed and the values set.
+
+    A scenario's [environment] replaces the boat's default one whole, so the swept
+    keys go into the scenario's table, or into a copy of the boat's when it has none.
+    """
+    scenario = read_toml(job.scenario_path)
+    boat_name = scenario.get("boat_config")
+    boat_path = (Path(job.scenario_path).parent / boat_name).resolve() if boat_name else None
+    kinds = {sweep.knobs[name].kind for name in job.values}
+    environment = scenario.get("environment")
+    if ENVIRONMENT in kinds and environment is None:
+        environment = dataclasses.asdict(load_boat_config(boat_path).environment)
+    boat = read_toml(boat_path or DEFAULT_CONFIG_PATH) if BOAT in kinds else {}
+    apply(sweep.knobs, job.values, scenario, environment if environment is not None else {}, boat)
+    scenario["seed"] = job.seed
+    if environment is not None:
+        scenario["environment"] = environment
+    if BOAT in kinds:
+        boat_path = folder / "boat.toml"
+        boat_path.write_text(tomli_w.dumps(boat), encoding="utf-8")
+    if boat_path is not None:
+        scenario["boat_config"] = str(boat_path)  # the copy is elsewhere: no relative name
+    out = folder / "scenario.toml"
+    out.write_text(tomli_w.dumps(scenario), encoding="utf-8")
+    return out
+
+
+def run_job(job: Job, sweep: Sweep, harness: str, attempt: int = 1) -> dict[str, Any]:
+    """Run one job; its row. Never raises for the run's sake: a failure is the status."""
+    started = time.perf_counter()
+    result: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix=f"jetpilot-job-{job.job_id}-") as tmp:
+        try:
+            path = materialize(job, sweep, Path(tmp))
+            result = run_scenario(path, harness, timeout_s=sweep.timeout_s)
+            status = result.get("failure") or OK
+        except Exception as exc:  # a bug in a run is this job's failure, not the batch's
+            where = traceback.extract_tb(exc.__traceback__)[-1]
+            status = (f"error: {type(exc).__name__}: {exc} "
+                      f"({Path(where.filename).name}:{where.lineno})")  # fmt: skip
+    return row(job, result, status, time.perf_counter() - started, harness, attempt)
+
+
+def row(
+    job: Job, result: dict[str, Any], status: str, wall_s: float, harness: str, attempt: int
+) -> dict[str, Any]:
+    """The job's row: inputs first, then the scenario JSON, then how it ran."""
+    out: dict[str, Any] = {
+        "job_id": job.job_id,
+        "scenario": job.scenario,
+        "seed": job.seed,
+        "sample": job.sample,
+        **job.values,
+    }
+    for key, value in result.items():
+        if key in FILE_KEYS or key == "failure":
+            continue
+        out[key] = json.dumps(value) if isinstance(value, dict | list) else value
+    out["run_wall_time_s"] = result.get("wall_time_s")
+    out["wall_time_s"] = round(wall_s, 3)
+    out["status"] = status.splitlines()[0] if status else OK
+    out["host"] = socket.gethostname()
+    out["attempts"] = attempt
+    out["harness"] = harness
+    return out
+
+
+def failed_row(job: Job, reason: str, harness: str, attempt: int) -> dict[str, Any]:
+    """The row of a job that did not come back at all (its worker died)."""
+    return row(job, {}, reason, math.nan, harness, attempt)
