@@ -193,7 +193,7 @@ def _grid(table: Any, knobs: dict[str, Knob], fail: Any) -> dict[str, tuple[floa
     if not isinstance(table, dict):
         raise fail("grid: must be a table of NAME = [values]")
     grid = {}
-    for name, values in table.items():
+    for name, values in _flatten(table, lambda v: isinstance(v, dict)):
         k = _knob(name, "grid", fail)
         if not isinstance(values, list) or not values:
             raise fail(f"grid.{name}: must be a non-empty list of values, got {values!r}")
@@ -223,7 +223,7 @@ def _random(
     if not _whole(seed) or seed < 0:
         raise fail(f"random.seed: must be an integer >= 0, got {seed!r}")
     ranges = {}
-    for name, spec in table.items():
+    for name, spec in _flatten(table, _range_section):
         if name in RANDOM_SETTINGS:
             continue
         k = _knob(name, "random", fail)
@@ -243,6 +243,22 @@ def _random(
     if ranges and not samples:
         raise fail("random.samples: ranges are given but no samples (samples = 0)")
     return ranges, int(samples), str(method), int(seed)
+
+
+def _range_section(value: Any) -> bool:
+    """In [random], a table that is not a { min, max } range is a section of the boat's."""
+    return isinstance(value, dict) and not {"min", "max"} & set(value)
+
+
+def _flatten(table: dict[str, Any], is_section: Any) -> list[tuple[str, Any]]:
+    """`gps.noise_m = ...` (or a `[grid.gps]` table) is TOML's nested table: section.key."""
+    out = []
+    for name, value in table.items():
+        if is_section(value):
+            out += [(f"{name}.{key}", inner) for key, inner in value.items()]
+        else:
+            out.append((name, value))
+    return out
 
 
 def _knob(name: str, table: str, fail: Any) -> Knob:

@@ -1,0 +1,134 @@
+"""The in-process harness is faithful: every shipped scenario scores the same through both.
+
+Each scenario of configs/scenarios/ runs through the two-process runner (the real
+`python -m sitl` and `python -m autopilot` over UDP, as `python -m sitl.scenario`
+starts them) and through the in-process harness, with the same seed, and every
+key of the scenario JSON must be equal, except those measured on the wall clock.
+So must the simulator's truth, physics step by physics step.
+
+Lean: each runs as a shortened copy, its `duration_s` cut to 25 s past the last
+moment the plan acts (arming, a guided step, a fault's start) and its watch after
+completion to 10 s: every ground-station action and every fault still happens,
+two of the scenarios still complete their mission, and the whole costs a few
+seconds of simulated flight per scenario instead of minutes. The two-process runs
+go two at a time (each is two processes taking turns in lockstep).
+
+Tolerance: none. The processes have one liberty the in-process harness takes
+away: their ground station is a third process, sending its heartbeats on the wall
+clock, and on a machine loaded enough to hold it back for 50 ms (5 s of the
+vehicle's time at 100x) the vehicle's GCS failsafe trips where it would not
+(in GUIDED; or the simulator falls silent for the vehicle's watchdog). The
+reference run is then not the scenario's: a two-process run whose failsafe lines
+differ from the in-process run's is run again, alone, up to twice, before the
+comparison.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import pytest
+import tomli_w
+
+from harness.inprocess import InProcessRunner
+from sitl.cli import load_scenario
+from sitl.scenario import Runner
+from sitl.scenario_plan import load_plan
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = sorted((ROOT / "configs" / "scenarios").glob("*.toml"))
+PAST_LAST_ACTION_S = 25.0
+HOLD_AFTER_MAX_S = 10.0
+WALL_CLOCK_KEYS = {
+    "wall_time_s", "realtime_factor", "startup_wall_s", "tlog", "truth_csv", "control_overruns",
+}  # fmt: skip
+AT_ONCE = 2
+REFERENCE_RETRIES = 2
+
+
+def shortened(source: Path, folder: Path) -> Path:
+    """A copy of the scenario cut short past its last action (see the module doc)."""
+    data = tomllib.loads(source.read_text(encoding="utf-8"))
+    plan = load_plan(source)
+    moments = [plan.auto_start_s, *(step.at_s for step in plan.guided)]
+    moments += [fault["start_s"] for fault in data.get("faults", [])]
+    end = max(moments) + PAST_LAST_ACTION_S
+    data["duration_s"] = min(float(data.get("duration_s", end)), end)
+    if "hold_after_s" in data:
+        data["hold_after_s"] = min(float(data["hold_after_s"]), HOLD_AFTER_MAX_S)
+    boat = data.get("boat_config")
+    if boat is not None:
+        data["boat_config"] = str((source.parent / boat).resolve())
+    path = folder / source.name
+    path.write_text(tomli_w.dumps(data), encoding="utf-8")
+    return path
+
+
+async def _processes(path: Path, work: Path) -> dict[str, Any]:
+    work.mkdir(parents=True)
+    return await Runner(path, load_scenario(path), load_plan(path), work).run()
+
+
+def failsafe_lines(work: Path) -> list[str]:
+    """The vehicle's failsafe and watchdog lines, with their vehicle times."""
+    text = (work / "autopilot.out").read_text(encoding="utf-8", errors="replace")
+    return [line for line in text.splitlines() if "Failsafe" in line or "silent" in line]
+
+
+async def _both_ways(paths: list[Path], folder: Path) -> dict[str, tuple[dict, dict]]:
+    gate = asyncio.Semaphore(AT_ONCE)
+
+    async def processes(path: Path) -> dict[str, Any]:
+        async with gate:
+            return await _processes(path, folder / "processes" / path.stem)
+
+    by_processes = await asyncio.gather(*(processes(p) for p in paths))
+    out = {}
+    for path, two in zip(paths, by_processes, strict=True):
+        work = folder / "inprocess" / path.stem
+        one = await InProcessRunner(path, load_scenario(path), load_plan(path), work).run()
+        reference = folder / "processes" / path.stem
+        for again in range(REFERENCE_RETRIES):
+            if failsafe_lines(work) == failsafe_lines(reference):
+                break
+            print(f"{path.stem}: the two-process reference was held back by the machine: again")
+            reference = folder / f"processes-again-{again}" / path.stem
+            two = await _processes(path, reference)
+        out[path.stem] = (one, two)
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[dict, dict]]:
+    folder = tmp_path_factory.mktemp("faithful")
+    paths = [shortened(source, folder) for source in SCENARIOS]
+    return asyncio.run(_both_ways(paths, folder))
+
+
+@pytest.mark.parametrize("name", [p.stem for p in SCENARIOS])
+def test_the_same_scenario_and_seed_score_the_same_through_both_harnesses(
+    runs: dict[str, tuple[dict, dict]], name: str
+) -> None:
+    inprocess, processes = runs[name]
+    assert "failure" not in processes, processes["failure"]
+    assert "failure" not in inprocess, inprocess["failure"]
+    one = {k: v for k, v in inprocess.items() if k not in WALL_CLOCK_KEYS}
+    two = {k: v for k, v in processes.items() if k not in WALL_CLOCK_KEYS}
+    assert one == two
+    # The processes stop a few frames after the end the runner scores to; up to the end
+    # of the shorter truth, every physics step is the same.
+    rows_one = Path(inprocess["truth_csv"]).read_text().splitlines()
+    rows_two = Path(processes["truth_csv"]).read_text().splitlines()
+    common = min(len(rows_one), len(rows_two))
+    assert int(rows_one[common - 1].split(",")[0]) >= inprocess["sim_time_s"] * 1e6
+    assert rows_one[:common] == rows_two[:common]
+
+
+def test_some_shortened_scenarios_still_complete_their_mission(
+    runs: dict[str, tuple[dict, dict]],
+) -> None:
+    completed = [name for name, (one, _) in runs.items() if one["mission_complete"]]
+    assert len(completed) >= 2, completed
