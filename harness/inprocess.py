@@ -88,16 +88,16 @@ class InProcessRunner(Runner):
         work_dir: Path | None = None,
         extra_params: Sequence[str] = (),
         *,
-        boat: BoatConfig | None = None,
+        boat: Path | None = None,
         wall_timeout_s: float | None = None,
     ) -> None:
-        """`wall_timeout_s` fails a run that takes longer (a batch's job timeout).
-        `work_dir`: keep the truth CSV, the tlog and the vehicle's lines there (the
+        """`work_dir`: keep the truth CSV, the tlog and the vehicle's lines there (the
         two-process runner always writes them); None keeps nothing, the batch's way.
-        `boat`: the simulated boat (default: configs/boat.toml)."""
-        super().__init__(path, scenario, plan, work_dir or Path("."), extra_params)
+        `boat`: the simulated boat's config, over the scenario's `boat` (as `--boat`).
+        `wall_timeout_s` fails a run that takes longer (a batch's job timeout)."""
+        super().__init__(path, scenario, plan, work_dir or Path("."), extra_params, None, boat)
         self.keep_dir = work_dir
-        self.boat_config = boat if boat is not None else load_boat_config()
+        self.boat_config: BoatConfig = load_boat_config(boat or scenario.boat)
         self.truth_states: list[Any] = []
         self._paused = False
         self._simlink: SimLink | None = None

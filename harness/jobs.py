@@ -21,8 +21,9 @@ import math
 import socket
 import tempfile
 import time
+import tomllib
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +33,7 @@ from drivers.tomlconfig import read_toml
 from harness.knobs import BOAT, ENVIRONMENT, apply
 from harness.run import run_scenario
 from harness.sweep import Sweep
+from sitl.cli import load_scenario
 from sitl.config import DEFAULT_CONFIG_PATH, load_boat_config
 
 # Keys of the scenario JSON that name files of the run: a batch keeps none of them.
@@ -43,10 +45,13 @@ OK = "ok"
 class Job:
     job_id: str
     scenario: str  # as the sweep file names it
-    scenario_path: str
     seed: int
     values: dict[str, float | int]  # every swept name
     sample: int | None  # which random sample (sea state), None without [random]
+    # The base scenario's text and its boat file's (when it names one): a job carries its
+    # inputs, so a worker on another machine needs none of this machine's files.
+    scenario_toml: str = field(repr=False, default="")
+    boat_toml: str | None = field(repr=False, default=None)
 
 
 def expand(sweep: Sweep) -> list[Job]:
@@ -54,8 +59,11 @@ def expand(sweep: Sweep) -> list[Job]:
     samples = sweep.sample_points()
     jobs = []
     for name, path in sweep.scenarios:
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
-        base_seed = read_toml(path).get("seed", 0)
+        text = path.read_text(encoding="utf-8")
+        boat = load_scenario(path).boat
+        boat_text = boat.read_text(encoding="utf-8") if boat is not None else None
+        digest = hashlib.sha256((text + "\0" + (boat_text or "")).encode()).hexdigest()
+        base_seed = tomllib.loads(text).get("seed", 0)
         seeds = (sweep.seeds if isinstance(sweep.seeds, tuple)
                  else tuple(base_seed + k for k in range(sweep.seeds)))  # fmt: skip
         for point in sweep.grid_points():
@@ -64,8 +72,8 @@ def expand(sweep: Sweep) -> list[Job]:
                     values = {**point, **sample}
                     key = json.dumps([digest, seed, sorted(values.items())], default=float)
                     job_id = hashlib.sha256(key.encode()).hexdigest()[:16]
-                    jobs.append(Job(job_id, name, str(path), seed, values,
-                                    index if sweep.random else None))  # fmt: skip
+                    jobs.append(Job(job_id, name, seed, values,
+                                    index if sweep.random else None, text, boat_text))  # fmt: skip
     return jobs
 
 
@@ -75,23 +83,27 @@ def materialize(job: Job, sweep: Sweep, folder: Path) -> Path:
     A scenario's [environment] replaces the boat's default one whole, so the swept
     keys go into the scenario's table, or into a copy of the boat's when it has none.
     """
-    scenario = read_toml(job.scenario_path)
-    boat_name = scenario.get("boat_config")
-    boat_path = (Path(job.scenario_path).parent / boat_name).resolve() if boat_name else None
+    scenario = tomllib.loads(job.scenario_toml)
     kinds = {sweep.knobs[name].kind for name in job.values}
+    boat_path = None
+    if BOAT in kinds:
+        boat = tomllib.loads(job.boat_toml) if job.boat_toml else read_toml(DEFAULT_CONFIG_PATH)
+        apply(sweep.knobs, job.values, {}, {}, boat)  # the boat's keys only, here
+        boat_path = folder / "boat.toml"
+        boat_path.write_text(tomli_w.dumps(boat), encoding="utf-8")
+    elif job.boat_toml is not None:
+        boat_path = folder / "boat.toml"
+        boat_path.write_text(job.boat_toml, encoding="utf-8")
     environment = scenario.get("environment")
     if ENVIRONMENT in kinds and environment is None:
         environment = dataclasses.asdict(load_boat_config(boat_path).environment)
-    boat = read_toml(boat_path or DEFAULT_CONFIG_PATH) if BOAT in kinds else {}
-    apply(sweep.knobs, job.values, scenario, environment if environment is not None else {}, boat)
+    # The parameters and the environment (the boat's keys went into its copy above).
+    apply(sweep.knobs, job.values, scenario, environment if environment is not None else {}, {})
     scenario["seed"] = job.seed
     if environment is not None:
         scenario["environment"] = environment
-    if BOAT in kinds:
-        boat_path = folder / "boat.toml"
-        boat_path.write_text(tomli_w.dumps(boat), encoding="utf-8")
     if boat_path is not None:
-        scenario["boat_config"] = str(boat_path)  # the copy is elsewhere: no relative name
+        scenario["boat"] = str(boat_path)
     out = folder / "scenario.toml"
     out.write_text(tomli_w.dumps(scenario), encoding="utf-8")
     return out

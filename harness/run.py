@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,29 +30,37 @@ def run_scenario(
     *,
     work_dir: Path | None = None,
     params: Sequence[str] = (),
+    boat: Path | None = None,
     timeout_s: float | None = None,
 ) -> dict[str, Any]:
     """Fly the scenario at `path`; its JSON (with "failure" when the run failed).
 
     `work_dir` keeps the run's files (truth CSV, tlog, outputs); without it the
     in-process harness writes none and the processes' go to a temporary folder
-    that is removed. `params` are extra `NAME=VALUE` autopilot parameters.
+    that is removed. `params` are extra `NAME=VALUE` autopilot parameters, `boat`
+    the simulated boat's config over the scenario's (`--boat`).
     `timeout_s` fails a run still going after that long on the wall clock. A bad
     scenario file raises ConfigError (one line).
     """
     path = Path(path)
     scenario, plan = load_scenario(path), load_plan(path)
     if harness == "inprocess":
-        runner = InProcessRunner(path, scenario, plan, work_dir, params, wall_timeout_s=timeout_s)
+        runner = InProcessRunner(
+            path, scenario, plan, work_dir, params, boat=boat, wall_timeout_s=timeout_s
+        )
         return asyncio.run(runner.run())
     if harness != "processes":
         raise ValueError(f"harness must be one of {HARNESSES}, got {harness!r}")
-    if work_dir is not None:
-        work_dir.mkdir(parents=True, exist_ok=True)
-        return asyncio.run(_processes(Runner(path, scenario, plan, work_dir, params), timeout_s))
-    with tempfile.TemporaryDirectory(prefix="jetpilot-run-") as tmp:
-        result = asyncio.run(_processes(Runner(path, scenario, plan, Path(tmp), params), timeout_s))
-    result["tlog"] = result["truth_csv"] = None  # they were in the folder just removed
+    with contextlib.ExitStack() as stack:
+        folder = work_dir
+        if folder is None:
+            folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="jetpilot-")))
+        folder.mkdir(parents=True, exist_ok=True)
+        result = asyncio.run(
+            _processes(Runner(path, scenario, plan, folder, params, None, boat), timeout_s)
+        )
+    if work_dir is None:
+        result["tlog"] = result["truth_csv"] = None  # they were in the folder just removed
     return result
 
 

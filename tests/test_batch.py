@@ -18,6 +18,7 @@ runs only connects) and six short in-process runs, about 25 s on an idle machine
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -135,10 +136,8 @@ def head() -> Iterator[str]:
 
 def _kill(pids: list[int]) -> None:
     for pid in pids:
-        try:
+        with contextlib.suppress(ProcessLookupError):  # gone with its parent already
             os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
 
 
 def test_four_jobs_on_a_local_ray_give_four_rows_with_the_contracts_columns(
@@ -249,8 +248,10 @@ def test_the_command_users_type_says_a_bad_sweep_in_one_line(tmp_path: Path) -> 
 
 
 def test_sitl_batch_imports_nothing_of_the_autopilot() -> None:
-    code = ("import sys, sitl, sitl.batch, sitl.scenario\n"
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('autopilot', 'harness')))")  # fmt: skip
+    code = (
+        "import sys, sitl, sitl.batch, sitl.scenario\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('autopilot', 'harness')))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60, cwd=ROOT, check=True).stdout  # fmt: skip
     assert out.strip() == "[]"

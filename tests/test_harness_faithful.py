@@ -6,12 +6,13 @@ starts them) and through the in-process harness, with the same seed, and every
 key of the scenario JSON must be equal, except those measured on the wall clock.
 So must the simulator's truth, physics step by physics step.
 
-Lean: each runs as a shortened copy, its `duration_s` cut to 25 s past the last
-moment the plan acts (arming, a guided step, a fault's start) and its watch after
-completion to 10 s: every ground-station action and every fault still happens,
-two of the scenarios still complete their mission, and the whole costs a few
-seconds of simulated flight per scenario instead of minutes. The two-process runs
-go two at a time (each is two processes taking turns in lockstep).
+Lean: each runs as a shortened copy. What the plan does after 40 s past arming is
+dropped (later guided steps, later faults), the run ends 25 s after the last action
+kept (arming, a guided step, a fault's start) and the watch after completion is cut
+to 10 s: every kind of ground-station action and every fault still happens, two of
+the scenarios still complete their mission, and the whole costs a minute of
+simulated flight per scenario instead of up to five. The two-process runs go two at
+a time (each is two processes taking turns in lockstep).
 
 Tolerance: none. The processes have one liberty the in-process harness takes
 away: their ground station is a third process, sending its heartbeats on the wall
@@ -40,6 +41,7 @@ from sitl.scenario_plan import load_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((ROOT / "configs" / "scenarios").glob("*.toml"))
+ACTIONS_WITHIN_S = 40.0
 PAST_LAST_ACTION_S = 25.0
 HOLD_AFTER_MAX_S = 10.0
 WALL_CLOCK_KEYS = {
@@ -53,15 +55,21 @@ def shortened(source: Path, folder: Path) -> Path:
     """A copy of the scenario cut short past its last action (see the module doc)."""
     data = tomllib.loads(source.read_text(encoding="utf-8"))
     plan = load_plan(source)
-    moments = [plan.auto_start_s, *(step.at_s for step in plan.guided)]
-    moments += [fault["start_s"] for fault in data.get("faults", [])]
+    cutoff = plan.auto_start_s + ACTIONS_WITHIN_S
+    data["guided"] = [g for g in data.get("guided", []) if g["at_s"] <= cutoff]
+    data["faults"] = [f for f in data.get("faults", []) if f["start_s"] <= cutoff]
+    moments = [plan.auto_start_s, *(g["at_s"] for g in data["guided"])]
+    moments += [f["start_s"] for f in data["faults"]]
     end = max(moments) + PAST_LAST_ACTION_S
     data["duration_s"] = min(float(data.get("duration_s", end)), end)
     if "hold_after_s" in data:
         data["hold_after_s"] = min(float(data["hold_after_s"]), HOLD_AFTER_MAX_S)
-    boat = data.get("boat_config")
+    boat = load_scenario(source).boat
     if boat is not None:
-        data["boat_config"] = str((source.parent / boat).resolve())
+        data["boat"] = str(boat.resolve())
+    for key in ("guided", "faults"):
+        if not data[key]:
+            del data[key]
     path = folder / source.name
     path.write_text(tomli_w.dumps(data), encoding="utf-8")
     return path
