@@ -58,6 +58,7 @@ from sitl.scenario_metrics import (
     Truth,
     corner_response,
     cross_track_stats,
+    electrical_energy_wh,
     heading_rms_deg,
     heading_step_response,
     position_errors,
@@ -526,6 +527,7 @@ class Runner:
             "estimator_position_max_m": _round(max(errors)) if errors else None,
             "gps_position_rms_m": _round(gps_rms),
         }
+        out["energy_wh"] = self._energy_wh(truth, start, end)
         if self.plan.guided:
             out["heading_steps"] = self._heading_steps(truth, end)
         if self.plan.hold_after_s > 0 and obs.complete_usec is not None and self.plan.waypoints:
@@ -571,6 +573,16 @@ class Runner:
                     float(np.degrees(np.max(np.abs(error - math.pi))))
                 )
         return out
+
+    def _energy_wh(self, truth: Truth, start: int, end: int) -> float | None:
+        """What the motors drew from the battery from engaging to the end: the energy
+        proxy a batch weighs tracking against (sitl/scenario_metrics.py)."""
+        boat = load_boat_config(self.boat or self.scenario.boat)
+        motor = boat.motor
+        energy = electrical_energy_wh(
+            truth, start, end, boat.waterjet.count, motor.resistance_ohm, motor.back_emf_vs_per_rad
+        )
+        return round(energy, 4) if math.isfinite(energy) else None  # 0.1 mWh: gains differ
 
     def _heading_steps(self, truth: Truth, end: int) -> list[dict[str, Any]]:
         steps = self.plan.guided

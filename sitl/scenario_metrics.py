@@ -20,10 +20,12 @@ class Truth:
     north_m: np.ndarray
     east_m: np.ndarray
     yaw_rad: np.ndarray
-    # The actuators as they were (after their servos), per motor; None when not read.
+    # The actuators as they were (after their servos) and each motor's shaft speed and
+    # current (the energy proxy); None when not read.
     bucket: np.ndarray | None = None
     motor_current_a: np.ndarray | None = None
     nozzle_rad: np.ndarray | None = None
+    rpm: np.ndarray | None = None
 
     def at(self, time_usec: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Truth interpolated at the given times (yaw through its unit vector)."""
@@ -45,7 +47,36 @@ def read_truth(path: str | Path) -> Truth:
         bucket=np.asarray(data["bucket"]),
         motor_current_a=np.asarray(data["motor_current_a"]),
         nozzle_rad=np.asarray(data["nozzle_rad"]),
+        rpm=np.asarray(data["rpm"]),
     )
+
+
+def electrical_energy_wh(
+    truth: Truth,
+    t0_usec: int,
+    t1_usec: int,
+    motors: int,
+    resistance_ohm: float,
+    back_emf_vs_per_rad: float,
+) -> float:
+    """The energy the motors drew from the battery between t0 and t1, in watt-hours.
+
+    The simulated motor's current is quasi-steady (sitl/waterjet.py), so its terminal
+    voltage R i + K_e omega is the duty's share of the battery's, and i (R i + K_e omega)
+    is the power the PWM bridge takes from the battery. A motor its load drives (i < 0,
+    coasting down) gives nothing back here: the figure is what a mission costs to run.
+    """
+    if truth.rpm is None or truth.motor_current_a is None:
+        raise ValueError("electrical_energy_wh needs the truth's rpm and motor current")
+    mask = (truth.time_usec >= t0_usec) & (truth.time_usec <= t1_usec)
+    if int(mask.sum()) < 2:
+        return math.nan
+    t = truth.time_usec[mask] * 1e-6
+    current = truth.motor_current_a[mask]
+    omega = truth.rpm[mask] * (2.0 * math.pi / 60.0)
+    power = np.maximum(current * (resistance_ohm * current + back_emf_vs_per_rad * omega), 0.0)
+    joules = float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(t))) * motors
+    return joules / 3600.0
 
 
 def cross_track(
