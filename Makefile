@@ -32,7 +32,7 @@ demo: warm
 	$(BIN)/python -m autopilot.testbed --plot runs/demo/testbed.png --csv runs/demo/testbed.csv
 
 lint: $(STAMP)
-	$(BIN)/ruff check autopilot sitl drivers tests bench
+	$(BIN)/ruff check autopilot sitl drivers harness tests bench
 	$(BIN)/mypy
 
 bench: warm

@@ -125,6 +125,7 @@ class InProcessRunner(Runner):
             except RunFailed as exc:
                 self.failure = str(exc)
             finally:
+                await self._drain()  # as the two-process runner reads its socket out
                 self._vehicle.close()
                 summary = self._vehicle.summary()
         ended = time.monotonic()
@@ -156,6 +157,7 @@ class InProcessRunner(Runner):
             scenario.seed if scenario.seed is not None else 0,
             environment=scenario.environment,
             faults=scenario.faults,
+            battery=scenario.battery_of(self.boat_config.battery),
         )
         options = LinkOptions(
             frame_usec=self.boat_config.frame_period_usec,

@@ -77,6 +77,7 @@ AUTO, GUIDED = 10, 15
 REQUEST_RETRY_S = 1.0  # wall time between repeats of an unanswered request
 STEP_TIMEOUT_S = 30.0  # wall time one ground-station step may take before the run fails
 PAUSE_SILENCE_S = 0.002  # telemetry silence after which the simulator's log is read for a pause
+DRAIN_WAIT_S = 0.1  # bound on reading one datagram already in the socket, after the run
 CONFIRM = mav.MAV_CMD_REQUEST_MESSAGE  # answered in order, so its ACK confirms what came before
 
 
@@ -98,6 +99,11 @@ class Observed:
     engaged_usec: int | None = None
     complete_usec: int | None = None
     armable_usec: int | None = None  # when SYS_STATUS first said the pre-arm checks pass
+    # Packets of the vehicle's that never arrived (gaps in the MAVLink sequence numbers):
+    # over UDP a ground station held back by a loaded machine loses datagrams, and the
+    # figures scored from telemetry (estimator_*, gps_position_rms_m) lose samples.
+    lost_packets: int = 0
+    last_seq: dict[tuple[int, int], int] = field(default_factory=dict)  # (sys, comp) -> seq
 
 
 class Runner:
@@ -201,12 +207,26 @@ class Runner:
             ended = time.monotonic()
             sim_code = self._sim.stop()
             self._autopilot.stop()
+            await self._drain()
             endpoint.close()
         if self.failure is None and sim_code not in (0, -signal.SIGINT):
             self.failure = f"simulator exited {sim_code}: {self._sim.tail(1)}"
         first_frame = self._first_frame_wall
         startup = None if first_frame is None else first_frame - launched
         return self._score(truth_path, log_dir, ended - (first_frame or launched), startup)
+
+    async def _drain(self) -> None:
+        """What the vehicle sent before it stopped and the ground station had not read yet.
+
+        The simulator's exit ends the conversation, and it may come before the ground
+        station, held back by the machine, has read the telemetry of the last frames: that
+        would drop their samples from the scored figures by chance. Both processes have
+        stopped here, so what they sent is all in the socket, and nothing more comes.
+        """
+        gs = self._gs
+        assert gs is not None
+        while gs.endpoint.pending():
+            self._heard(await gs.receive(DRAIN_WAIT_S))
 
     async def _fly(self) -> None:
         plan = self.plan
@@ -370,7 +390,13 @@ class Runner:
         assert gs is not None
         if self._first_frame_wall is None and gs.time_usec > 0:
             self._first_frame_wall = time.monotonic()
+        last_seq = self.observed.last_seq
         for msg in messages:
+            sender, seq = (msg.get_srcSystem(), msg.get_srcComponent()), msg.get_seq()
+            before = last_seq.get(sender)
+            if before is not None:
+                self.observed.lost_packets += (seq - before - 1) & 0xFF
+            last_seq[sender] = seq
             self._observe(msg)
 
     def _heartbeat_if_due(self) -> None:

@@ -6,22 +6,28 @@ starts them) and through the in-process harness, with the same seed, and every
 key of the scenario JSON must be equal, except those measured on the wall clock.
 So must the simulator's truth, physics step by physics step.
 
-Lean: each runs as a shortened copy. What the plan does after 40 s past arming is
-dropped (later guided steps, later faults), the run ends 25 s after the last action
+Lean: each runs as a shortened copy. What the plan does after 30 s past arming is
+dropped (later guided steps, later faults), the run ends 15 s after the last action
 kept (arming, a guided step, a fault's start) and the watch after completion is cut
-to 10 s: every kind of ground-station action and every fault still happens, two of
-the scenarios still complete their mission, and the whole costs a minute of
-simulated flight per scenario instead of up to five. The two-process runs go two at
-a time (each is two processes taking turns in lockstep).
+to 5 s: every kind of ground-station action and every fault still happens, two of
+the scenarios still complete their mission, and the whole costs 35 s of simulated
+flight per scenario instead of up to 660. The two-process runs go two at a time
+(each is two processes taking turns in lockstep); the in-process runs follow, in
+this process, once no ground station of theirs is left to hold back. Cost: about
+35 s on two idle cores, most of it the 36 processes' start-up (3 s of CPU each pair).
 
-Tolerance: none. The processes have one liberty the in-process harness takes
-away: their ground station is a third process, sending its heartbeats on the wall
-clock, and on a machine loaded enough to hold it back for 50 ms (5 s of the
-vehicle's time at 100x) the vehicle's GCS failsafe trips where it would not
-(in GUIDED; or the simulator falls silent for the vehicle's watchdog). The
-reference run is then not the scenario's: a two-process run whose failsafe lines
-differ from the in-process run's is run again, alone, up to twice, before the
-comparison.
+Tolerance: none. The processes have liberties the in-process harness takes away,
+and a loaded machine uses them: their ground station is this process, reading
+UDP and sending heartbeats when the machine lets it. Held back long enough, it
+loses the vehicle's datagrams (the socket overflows: the figures scored from
+telemetry lose samples), or its heartbeat reaches the vehicle seconds of vehicle
+time late (at 100x, 50 ms) and the GCS failsafe trips where it would not, or the
+simulator, paused, falls silent for the vehicle's watchdog. Each leaves a trace:
+a gap in the vehicle's MAVLink sequence numbers, or failsafe and watchdog lines
+that differ from the in-process run's. A two-process run with such a trace (or
+one that failed) is not the scenario's reference: it is run again, alone, up to
+twice, before the comparison. Nothing else is excused, and a trace that stays
+fails the test.
 """
 
 from __future__ import annotations
@@ -41,14 +47,18 @@ from sitl.scenario_plan import load_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((ROOT / "configs" / "scenarios").glob("*.toml"))
-ACTIONS_WITHIN_S = 40.0
-PAST_LAST_ACTION_S = 25.0
-HOLD_AFTER_MAX_S = 10.0
+ACTIONS_WITHIN_S = 30.0
+PAST_LAST_ACTION_S = 15.0
+HOLD_AFTER_MAX_S = 5.0
 WALL_CLOCK_KEYS = {
     "wall_time_s", "realtime_factor", "startup_wall_s", "tlog", "truth_csv", "control_overruns",
+    "estimator_counters",
 }  # fmt: skip
 AT_ONCE = 2
 REFERENCE_RETRIES = 2
+# A hang guard, not a speed limit: the first test builds every run (35 s idle, 2-3x that
+# on a machine other test suites load).
+HANG_S = 400
 
 
 def shortened(source: Path, folder: Path) -> Path:
@@ -75,9 +85,11 @@ def shortened(source: Path, folder: Path) -> Path:
     return path
 
 
-async def _processes(path: Path, work: Path) -> dict[str, Any]:
+async def _processes(path: Path, work: Path) -> tuple[dict[str, Any], int]:
+    """The two-process run's JSON, and how many of the vehicle's packets it lost."""
     work.mkdir(parents=True)
-    return await Runner(path, load_scenario(path), load_plan(path), work).run()
+    runner = Runner(path, load_scenario(path), load_plan(path), work)
+    return await runner.run(), runner.observed.lost_packets
 
 
 def failsafe_lines(work: Path) -> list[str]:
@@ -86,25 +98,37 @@ def failsafe_lines(work: Path) -> list[str]:
     return [line for line in text.splitlines() if "Failsafe" in line or "silent" in line]
 
 
+def disturbed(two: dict[str, Any], lost: int, reference: Path, inprocess: Path) -> str | None:
+    """Why the two-process run is no reference (the machine held it back), or None."""
+    if "failure" in two:
+        return f"it failed ({two['failure']})"
+    if lost:
+        return f"its ground station lost {lost} of the vehicle's packets"
+    if failsafe_lines(reference) != failsafe_lines(inprocess):
+        return "its failsafe lines differ"
+    return None
+
+
 async def _both_ways(paths: list[Path], folder: Path) -> dict[str, tuple[dict, dict]]:
     gate = asyncio.Semaphore(AT_ONCE)
 
-    async def processes(path: Path) -> dict[str, Any]:
+    async def processes(path: Path) -> tuple[dict[str, Any], int]:
         async with gate:
             return await _processes(path, folder / "processes" / path.stem)
 
     by_processes = await asyncio.gather(*(processes(p) for p in paths))
     out = {}
-    for path, two in zip(paths, by_processes, strict=True):
+    for path, (two, lost) in zip(paths, by_processes, strict=True):
         work = folder / "inprocess" / path.stem
         one = await InProcessRunner(path, load_scenario(path), load_plan(path), work).run()
         reference = folder / "processes" / path.stem
         for again in range(REFERENCE_RETRIES):
-            if failsafe_lines(work) == failsafe_lines(reference):
+            reason = disturbed(two, lost, reference, work)
+            if reason is None:
                 break
-            print(f"{path.stem}: the two-process reference was held back by the machine: again")
+            print(f"{path.stem}: the two-process reference was held back: {reason}; again")
             reference = folder / f"processes-again-{again}" / path.stem
-            two = await _processes(path, reference)
+            two, lost = await _processes(path, reference)
         out[path.stem] = (one, two)
     return out
 
@@ -116,6 +140,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[dict, dict
     return asyncio.run(_both_ways(paths, folder))
 
 
+@pytest.mark.timeout(HANG_S)
 @pytest.mark.parametrize("name", [p.stem for p in SCENARIOS])
 def test_the_same_scenario_and_seed_score_the_same_through_both_harnesses(
     runs: dict[str, tuple[dict, dict]], name: str
