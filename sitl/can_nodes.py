@@ -30,34 +30,22 @@ import math
 import sys
 import time
 from collections import OrderedDict
-from dataclasses import dataclass
 from typing import Any, TextIO
 
 import dronecan
 
-from drivers.can.bus import BusConfig, BusHub, CanBus
+from drivers.can.bus import BusHub, CanBus
 from drivers.can.node import MODE_OPERATIONAL, CanNode, NodeIdentity
-from drivers.can.settings import RAW_MAX, DroneCanSettings
+from drivers.can.settings import RAW_MAX
 from drivers.can.sync import FlexDebug, read_sync_mark
 from drivers.samples import ActuatorCommand
+from sitl.can_options import SimCanOptions
 
 RawCommand = dronecan.uavcan.equipment.esc.RawCommand
 ArrayCommand = dronecan.uavcan.equipment.actuator.ArrayCommand
 EscStatus = dronecan.uavcan.equipment.esc.Status
 ESC_TIMEOUT_S = 0.5
-ESC_NODE_ID = 60
-SERVO_NODE_ID = 61
 MARKS_KEPT = 64
-SYNC_TIMEOUT_S = 1.0  # lockstep: how long an answer waits for its mark on the bus
-
-
-@dataclass(frozen=True)
-class SimCanOptions:
-    bus: BusConfig
-    settings: DroneCanSettings  # the slots, actuator ids and servo mapping (as the autopilot's)
-    esc_node_id: int = ESC_NODE_ID
-    servo_node_id: int = SERVO_NODE_ID
-    sync_timeout_s: float = SYNC_TIMEOUT_S
 
 
 class _Marked:

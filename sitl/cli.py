@@ -18,12 +18,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, NoReturn, TextIO
 
-from drivers.can.bus import BusConfig
 from drivers.can.settings import DroneCanSettings
 from drivers.defaults import default_config
 from drivers.links import LinkError, UdpLink, parse_url
 from drivers.tomlconfig import ConfigError, from_dict, load, read_toml
-from sitl.can_nodes import ESC_NODE_ID, SERVO_NODE_ID, SimCanActuators, SimCanOptions
+from sitl.can_options import ESC_NODE_ID, SERVO_NODE_ID, SimCanOptions
 from sitl.config import BatteryConfig, EnvironmentConfig, check_battery, load_boat_config
 from sitl.link import LinkOptions, PeerSilent, SimLink
 from sitl.world import Fault, Home, World, truth_csv_header, truth_csv_row
@@ -269,6 +268,8 @@ def can_options(args: argparse.Namespace) -> SimCanOptions | None:
             raise UsageError(f"{flag}: must be 1..127, got {value}")
     if args.can_esc_node_id == args.can_servo_node_id:
         raise UsageError("--can-esc-node-id and --can-servo-node-id: must differ")
+    from drivers.can.bus import BusConfig  # python-can: only with the jets on a bus
+
     settings = (load(DroneCanSettings, args.can_config, "dronecan") if args.can_config
                 else DroneCanSettings())  # fmt: skip
     return SimCanOptions(
@@ -374,7 +375,11 @@ async def _run(args: argparse.Namespace, out: TextIO) -> int:
 
         if args.as_fc:
             return await _run_as_fc(args, world, duration or None, truth, out)
-        actuators = SimCanActuators.open(bus_options) if bus_options else None
+        actuators = None
+        if bus_options is not None:
+            from sitl.can_nodes import SimCanActuators  # dronecan: only with the jets on a bus
+
+            actuators = SimCanActuators.open(bus_options)
         if actuators is not None:
             files.callback(actuators.close)
             await actuators.start()
