@@ -4,7 +4,7 @@
                          [--harness inprocess|processes] [--pip] [--no-report]
     python -m sitl.batch report DIR
 
-The sweep file's format is in harness/sweep.py and the README ("Batches"). Rows
+The sweep file's format is in docs/sweeps.md (and harness/sweep.py). Rows
 go to DIR/results.parquet as the jobs finish (harness/results.py), the summary
 to DIR/report.md with its plots (harness/report.py), written at the end and by
 `report DIR` at any time.
@@ -42,7 +42,7 @@ def build_parser() -> ArgumentParser:
         "Ray, locally or on a cluster; `report DIR` summarises a batch's folder.",
         epilog=f"{PROG} report DIR: write DIR/report.md and its plots from DIR/results.parquet",
     )
-    parser.add_argument("sweep", metavar="SWEEP.toml", help="the sweep file (README: Batches)")
+    parser.add_argument("sweep", metavar="SWEEP.toml", help="the sweep file (docs/sweeps.md)")
     parser.add_argument("--out", metavar="DIR",
                         help="the batch's folder: results.parquet, report.md, plots "
                              "(default runs/batches/SWEEP)")  # fmt: skip

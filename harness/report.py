@@ -258,12 +258,13 @@ class Summary:
                 subset = self.ok
                 for p in self.parameters:
                     subset = subset[subset[p] == s[p]]
-                x = subset[name]
-                if name in self.batch["random"]:
-                    x = pd.cut(x, BINS).apply(lambda b: b.mid).astype(float)
-                means = subset.groupby(x, observed=True)[self.metric].mean()
+                # A sampled name is binned; each bin's mean is drawn where its jobs are
+                # on average (a bin's middle may hold none of them).
+                groups = (pd.cut(subset[name], BINS) if name in self.batch["random"]
+                          else subset[name])  # fmt: skip
+                means = subset.groupby(groups, observed=True)[[name, self.metric]].mean()
                 label = ", ".join(f"{p}={_num(s[p])}" for p in self.parameters) or "mean"
-                ax.plot(means.index, means.to_numpy(), "o-", label=label)
+                ax.plot(means[name].to_numpy(), means[self.metric].to_numpy(), "o-", label=label)
             ax.set_xlabel(name)
             ax.grid(True, alpha=0.3)
         axes[0][0].set_ylabel(self.metric)
