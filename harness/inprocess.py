@@ -47,12 +47,11 @@ from sitl.cli import Scenario
 from sitl.config import BoatConfig, load_boat_config
 from sitl.ground_station import GroundStation
 from sitl.link import LinkOptions, SimLink
-from sitl.scenario import RunFailed, Runner
+from sitl.scenario import DEFAULT_DURATION_S, RunFailed, Runner
 from sitl.scenario_metrics import Truth
 from sitl.scenario_plan import Plan
 from sitl.world import World, truth_csv_header, truth_csv_row
 
-DEFAULT_DURATION_S = 300.0  # the two-process runner's --duration when the scenario has none
 DEADLINE_EVERY_FRAMES = 256  # how often the wall-clock timeout is looked at
 
 
@@ -163,7 +162,7 @@ class InProcessRunner(Runner):
             frame_usec=self.boat_config.frame_period_usec,
             lockstep=True,
             duration_s=scenario.duration_s or DEFAULT_DURATION_S,
-            pause_at_s=self.plan.pause_times_s,
+            pause_at_s=self.pause_times_s,
         )
         vehicle_sim, self._sim_end = loopback_pair("sim")
         vehicle_gcs, station = loopback_pair("gcs", listening=True)

@@ -13,7 +13,9 @@ the simulator holds still (`--pause-at`, resumed by SIGUSR1), and each change
 is confirmed before the world moves on. The run therefore does not depend on the
 speed of the machine: the same scenario and seed give the same truth, byte for
 byte. Ground-station heartbeats go out once per second of the vehicle's time
-and stop during a `gcs_link_loss` fault; without such a fault the GCS
+and stop during a `gcs_link_loss` fault, whose start and end the world holds
+still for: a heartbeat then, confirmed, fixes when the vehicle last (and again)
+heard its ground station to the frame. Without such a fault the GCS
 failsafe is set to carry on in AUTO (FS_GCS_ENABLE=2, ArduPilot Rover's
 "Enabled Continue with Mission in Auto"), because a wall-clock process
 cannot promise heartbeats in simulated time at 100x.
@@ -69,7 +71,14 @@ from sitl.scenario_metrics import (
     station_activity,
     station_keeping,
 )
-from sitl.scenario_plan import GuidedStep, Plan, Waypoint, load_plan, mission_items
+from sitl.scenario_plan import (
+    UPLOAD_AT_S,
+    GuidedStep,
+    Plan,
+    Waypoint,
+    load_plan,
+    mission_items,
+)
 
 PROG = "python -m sitl.scenario"
 LOITER_RADIUS_M = 2.0  # LOIT_RADIUS's default, drawn in the station-keeping plot
@@ -77,6 +86,7 @@ AUTO, GUIDED = 10, 15
 REQUEST_RETRY_S = 1.0  # wall time between repeats of an unanswered request
 STEP_TIMEOUT_S = 30.0  # wall time one ground-station step may take before the run fails
 PAUSE_SILENCE_S = 0.002  # telemetry silence after which the simulator's log is read for a pause
+DEFAULT_DURATION_S = 300.0  # a scenario without duration_s runs this long at most
 DRAIN_WAIT_S = 0.1  # bound on reading one datagram already in the socket, after the run
 CONFIRM = mav.MAV_CMD_REQUEST_MESSAGE  # answered in order, so its ACK confirms what came before
 
@@ -132,6 +142,13 @@ class Runner:
         self.observed = Observed()
         self.frame = LocalFrame(scenario.home.lat_deg, scenario.home.lon_deg)
         self.link_faults = [f for f in scenario.faults if f.kind == "gcs_link_loss"]
+        # Where a link fault begins or ends (within the run, once the ground station talks):
+        # the world holds still there too, for the heartbeat that fixes when the loss began.
+        duration = scenario.duration_s or DEFAULT_DURATION_S
+        self.link_edges_s = tuple(sorted(
+            {t for f in self.link_faults for t in (f.start_s, f.start_s + f.duration_s)
+             if UPLOAD_AT_S < t < duration}))  # fmt: skip
+        self.pause_times_s = tuple(sorted({*plan.pause_times_s, *self.link_edges_s}))
         params = [f"{name}={value!r}" for name, value in plan.params]
         if not self.link_faults and not any(p.startswith("FS_GCS_ENABLE=") for p in params):
             params.append("FS_GCS_ENABLE=2")
@@ -154,7 +171,7 @@ class Runner:
         sim_port, gcs_port = free_udp_port(), free_udp_port()
         truth_path = self.work_dir / "truth.csv"
         log_dir = self.work_dir / "logs"
-        duration = self.scenario.duration_s or 300.0
+        duration = self.scenario.duration_s or DEFAULT_DURATION_S
         endpoint = await UdpLink.open(f"udpin:127.0.0.1:{gcs_port}")
         self._gs = GroundStation(endpoint)
         param_args = [arg for p in self.params for arg in ("--param", p)]
@@ -177,7 +194,7 @@ class Runner:
             ],
             self.work_dir / "autopilot.out",
         )
-        pause_args = [arg for t in self.plan.pause_times_s for arg in ("--pause-at", repr(t))]
+        pause_args = [arg for t in self.pause_times_s for arg in ("--pause-at", repr(t))]
         self._sim = Process(
             "sitl",
             [
@@ -230,23 +247,21 @@ class Runner:
 
     async def _fly(self) -> None:
         plan = self.plan
-        if self.items:
-            await self._next_pause()  # at UPLOAD_AT_S
-            await self._until(
-                lambda: self._gs is not None and self._gs.heartbeat is not None,
-                "no heartbeat from the autopilot",
-            )
-            await self._upload()
-            self._resume()
-        await self._next_pause()  # at auto_start_s
-        await self._engage()
         steps = list(plan.guided)
-        while steps and steps[0].at_s <= plan.auto_start_s:
-            await self._guided(steps.pop(0))
-        self._resume()
-        for step in steps:
+        for at_s in self.pause_times_s:  # the world holds still at each, in turn
             await self._next_pause()
-            await self._guided(step)
+            if self.items and at_s == UPLOAD_AT_S:
+                await self._until(
+                    lambda: self._gs is not None and self._gs.heartbeat is not None,
+                    "no heartbeat from the autopilot",
+                )
+                await self._upload()
+            if at_s == plan.auto_start_s:
+                await self._engage()
+            while steps and steps[0].at_s <= at_s:
+                await self._guided(steps.pop(0))
+            if at_s in self.link_edges_s:
+                await self._link_edge()
             self._resume()
         if not self.items:
             await self._until(lambda: False, None)  # to the scenario's end
@@ -306,6 +321,20 @@ class Runner:
         await self._command(
             command_long(CONFIRM, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION), "heading target"
         )
+
+    async def _link_edge(self) -> None:
+        """A `gcs_link_loss` fault begins or ends here: a heartbeat goes out while the world
+        holds still, confirmed before it moves on, so the vehicle last (or again) heard its
+        ground station at this moment in every run. A heartbeat sent while the world runs
+        reaches the vehicle over UDP a frame or two after it was due, as the machine's load
+        decides, and the GCS failsafe would trip on a different frame."""
+        gs = self._gs
+        assert gs is not None
+        gs.send(GCS_HEARTBEAT)
+        await self._command(
+            command_long(CONFIRM, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION), "heartbeat"
+        )
+        self._next_heartbeat_usec = gs.time_usec + 1_000_000
 
     async def _command(self, msg: MAVLinkMessage, what: str) -> None:
         self.observed.acks.pop(msg.command, None)

@@ -11,18 +11,22 @@ dropped (later guided steps, later faults), the run ends 15 s after the last act
 kept (arming, a guided step, a fault's start) and the watch after completion is cut
 to 5 s: every kind of ground-station action and every fault still happens, two of
 the scenarios still complete their mission, and the whole costs 35 s of simulated
-flight per scenario instead of up to 660. The two-process runs go two at a time
-(each is two processes taking turns in lockstep); the in-process runs follow, in
-this process, once no ground station of theirs is left to hold back. Cost: about
-35 s on two idle cores, most of it the 36 processes' start-up (3 s of CPU each pair).
+flight per scenario instead of up to 660. The two-process runs go one at a time, in a
+thread with an event loop of its own (two lockstep pairs at once on two cores each
+run at a fifth of their speed, polling for a peer the other pair keeps off the CPU),
+while this thread makes the in-process runs. Cost: 43-48 s here with the load
+average at 1-2, nearly all of it the 18 two-process runs (1.2 s of start-up each,
+the autopilot's 1.4 s of imports the most of it).
 
 Tolerance: none. The processes have liberties the in-process harness takes away,
 and a loaded machine uses them: their ground station is this process, reading
 UDP and sending heartbeats when the machine lets it. Held back long enough, it
 loses the vehicle's datagrams (the socket overflows: the figures scored from
 telemetry lose samples), or its heartbeat reaches the vehicle seconds of vehicle
-time late (at 100x, 50 ms) and the GCS failsafe trips where it would not, or the
-simulator, paused, falls silent for the vehicle's watchdog. Each leaves a trace:
+time late (at 100x, 50 ms) and the GCS failsafe trips where it would not (in
+GUIDED), or the simulator, paused, falls silent for the vehicle's watchdog. (Where
+a heartbeat's exact frame matters, at a `gcs_link_loss` fault's start and end, the
+runner sends it while the world holds still: no liberty there.) Each leaves a trace:
 a gap in the vehicle's MAVLink sequence numbers, or failsafe and watchdog lines
 that differ from the in-process run's. A two-process run with such a trace (or
 one that failed) is not the scenario's reference: it is run again, alone, up to
@@ -34,6 +38,7 @@ from __future__ import annotations
 
 import asyncio
 import tomllib
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -54,10 +59,10 @@ WALL_CLOCK_KEYS = {
     "wall_time_s", "realtime_factor", "startup_wall_s", "tlog", "truth_csv", "control_overruns",
     "estimator_counters",
 }  # fmt: skip
-AT_ONCE = 2
+AT_ONCE = 1
 REFERENCE_RETRIES = 2
-# A hang guard, not a speed limit: the first test builds every run (35 s idle, 2-3x that
-# on a machine other test suites load).
+# A hang guard, not a speed limit: the first test builds every run (45 s, 2-4x that on a
+# machine other test suites load).
 HANG_S = 400
 
 
@@ -85,11 +90,16 @@ def shortened(source: Path, folder: Path) -> Path:
     return path
 
 
-async def _processes(path: Path, work: Path) -> tuple[dict[str, Any], int]:
-    """The two-process run's JSON, and how many of the vehicle's packets it lost."""
+def _processes(path: Path, work: Path) -> tuple[dict[str, Any], int]:
+    """The two-process run's JSON, and how many of the vehicle's packets it lost.
+
+    Each runs in a thread of its own with an event loop of its own: no other run's
+    work here (another's scoring, an in-process run) holds its ground station back
+    for longer than Python's switch interval (5 ms, 0.5 s of vehicle time at 100x).
+    """
     work.mkdir(parents=True)
     runner = Runner(path, load_scenario(path), load_plan(path), work)
-    return await runner.run(), runner.observed.lost_packets
+    return asyncio.run(runner.run()), runner.observed.lost_packets
 
 
 def failsafe_lines(work: Path) -> list[str]:
@@ -109,26 +119,24 @@ def disturbed(two: dict[str, Any], lost: int, reference: Path, inprocess: Path) 
     return None
 
 
-async def _both_ways(paths: list[Path], folder: Path) -> dict[str, tuple[dict, dict]]:
-    gate = asyncio.Semaphore(AT_ONCE)
-
-    async def processes(path: Path) -> tuple[dict[str, Any], int]:
-        async with gate:
-            return await _processes(path, folder / "processes" / path.stem)
-
-    by_processes = await asyncio.gather(*(processes(p) for p in paths))
+def _both_ways(paths: list[Path], folder: Path) -> dict[str, tuple[dict, dict]]:
+    with ThreadPoolExecutor(AT_ONCE) as pool:
+        references = [pool.submit(_processes, p, folder / "processes" / p.stem) for p in paths]
+        # Meanwhile, here: the in-process runs (the two-process ones mostly wait on theirs).
+        inprocess = [asyncio.run(InProcessRunner(p, load_scenario(p), load_plan(p),
+                                                 folder / "inprocess" / p.stem).run())
+                     for p in paths]  # fmt: skip
+        by_processes = [f.result() for f in references]
     out = {}
-    for path, (two, lost) in zip(paths, by_processes, strict=True):
-        work = folder / "inprocess" / path.stem
-        one = await InProcessRunner(path, load_scenario(path), load_plan(path), work).run()
+    for path, one, (two, lost) in zip(paths, inprocess, by_processes, strict=True):
         reference = folder / "processes" / path.stem
         for again in range(REFERENCE_RETRIES):
-            reason = disturbed(two, lost, reference, work)
+            reason = disturbed(two, lost, reference, folder / "inprocess" / path.stem)
             if reason is None:
                 break
             print(f"{path.stem}: the two-process reference was held back: {reason}; again")
             reference = folder / f"processes-again-{again}" / path.stem
-            two, lost = await _processes(path, reference)
+            two, lost = _processes(path, reference)
         out[path.stem] = (one, two)
     return out
 
@@ -137,7 +145,7 @@ async def _both_ways(paths: list[Path], folder: Path) -> dict[str, tuple[dict, d
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[dict, dict]]:
     folder = tmp_path_factory.mktemp("faithful")
     paths = [shortened(source, folder) for source in SCENARIOS]
-    return asyncio.run(_both_ways(paths, folder))
+    return _both_ways(paths, folder)
 
 
 @pytest.mark.timeout(HANG_S)
