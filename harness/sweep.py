@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from scipy.stats import qmc
 
+from drivers.defaults import default_config
 from drivers.tomlconfig import ConfigError, read_toml
 from harness.knobs import Knob, knob, known_names
 from harness.run import HARNESSES
@@ -162,6 +163,10 @@ def _scenarios(value: Any, path: Path, fail: Any) -> tuple[tuple[str, Path], ...
     for name in value:
         candidates = [path.parent / name, ROOT / name] if not Path(name).is_absolute() else [
             Path(name)]
+        # An installed copy's configs/ is drivers/configs/ (a shipped sweep's scenarios).
+        shipped = default_config(name.removeprefix("configs/"))
+        if shipped is not None and not Path(name).is_absolute():
+            candidates.append(shipped)
         found = next((c for c in candidates if c.is_file()), None)
         if found is None:
             raise fail(f"scenarios: {name}: no such file (relative to the sweep file or "

@@ -35,7 +35,7 @@ def test_every_package_folder_is_in_pyprojects_list() -> None:
     listed = set(config["tool"]["setuptools"]["packages"])
     folders = {
         ".".join(init.parent.relative_to(ROOT).parts)
-        for top in ("autopilot", "sitl", "drivers")
+        for top in ("autopilot", "sitl", "drivers", "harness")
         for init in (ROOT / top).rglob("__init__.py")
     }
     assert folders - listed == set(), "add the new package to pyproject.toml's packages"
@@ -52,7 +52,7 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     source.mkdir()
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, source / name)
-    for folder in ("autopilot", "sitl", "drivers", "configs"):
+    for folder in ("autopilot", "sitl", "drivers", "harness", "configs"):
         shutil.copytree(ROOT / folder, source / folder,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))  # fmt: skip
     wheels = base / "wheels"
@@ -141,3 +141,26 @@ def test_the_installed_copy_flies_as_the_repository(
     repository = fly(Path(sys.executable), scenario, tmp_path / "repository", ROOT)
     for key in set(repository) - NOT_COMPARED - {"stderr", "outputs"}:
         assert installed_run[key] == repository[key], key
+
+
+def test_the_installed_copys_sweeps_find_their_scenarios_in_the_package(
+    installed: Path, tmp_path: Path
+) -> None:
+    """A shipped sweep names `configs/scenarios/...`: in an installed copy that is the
+    package's drivers/configs/ (harness/sweep.py), wherever the command runs."""
+    code = (
+        "import pathlib, drivers.defaults as d\n"
+        "from harness.sweep import load_sweep\n"
+        "from harness.jobs import expand\n"
+        "for p in sorted((d.INSTALLED_CONFIGS / 'sweeps').glob('*.toml')):\n"
+        "    s = load_sweep(p)\n"
+        "    print(p.name, len(expand(s)), s.scenarios[0][1].relative_to(d.INSTALLED_CONFIGS))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    proc = subprocess.run([str(installed), "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=120, env=env)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.splitlines() == [
+        "heading_gains.toml 96 scenarios/square.toml",
+        "robustness.toml 144 scenarios/square.toml",
+    ]
