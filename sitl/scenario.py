@@ -13,7 +13,9 @@ the simulator holds still (`--pause-at`, resumed by SIGUSR1), and each change
 is confirmed before the world moves on. The run therefore does not depend on the
 speed of the machine: the same scenario and seed give the same truth, byte for
 byte. Ground-station heartbeats go out once per second of the vehicle's time
-and stop during a `gcs_link_loss` fault; without such a fault the GCS
+and stop during a `gcs_link_loss` fault, whose start and end the world holds
+still for: a heartbeat then, confirmed, fixes when the vehicle last (and again)
+heard its ground station to the frame. Without such a fault the GCS
 failsafe is set to carry on in AUTO (FS_GCS_ENABLE=2, ArduPilot Rover's
 "Enabled Continue with Mission in Auto"), because a wall-clock process
 cannot promise heartbeats in simulated time at 100x.
@@ -58,6 +60,7 @@ from sitl.scenario_metrics import (
     Truth,
     corner_response,
     cross_track_stats,
+    electrical_energy_wh,
     heading_rms_deg,
     heading_step_response,
     position_errors,
@@ -68,7 +71,14 @@ from sitl.scenario_metrics import (
     station_activity,
     station_keeping,
 )
-from sitl.scenario_plan import GuidedStep, Plan, Waypoint, load_plan, mission_items
+from sitl.scenario_plan import (
+    UPLOAD_AT_S,
+    GuidedStep,
+    Plan,
+    Waypoint,
+    load_plan,
+    mission_items,
+)
 
 PROG = "python -m sitl.scenario"
 LOITER_RADIUS_M = 2.0  # LOIT_RADIUS's default, drawn in the station-keeping plot
@@ -76,6 +86,8 @@ AUTO, GUIDED = 10, 15
 REQUEST_RETRY_S = 1.0  # wall time between repeats of an unanswered request
 STEP_TIMEOUT_S = 30.0  # wall time one ground-station step may take before the run fails
 PAUSE_SILENCE_S = 0.002  # telemetry silence after which the simulator's log is read for a pause
+DEFAULT_DURATION_S = 300.0  # a scenario without duration_s runs this long at most
+DRAIN_WAIT_S = 0.1  # bound on reading one datagram already in the socket, after the run
 CONFIRM = mav.MAV_CMD_REQUEST_MESSAGE  # answered in order, so its ACK confirms what came before
 
 
@@ -97,6 +109,11 @@ class Observed:
     engaged_usec: int | None = None
     complete_usec: int | None = None
     armable_usec: int | None = None  # when SYS_STATUS first said the pre-arm checks pass
+    # Packets of the vehicle's that never arrived (gaps in the MAVLink sequence numbers):
+    # over UDP a ground station held back by a loaded machine loses datagrams, and the
+    # figures scored from telemetry (estimator_*, gps_position_rms_m) lose samples.
+    lost_packets: int = 0
+    last_seq: dict[tuple[int, int], int] = field(default_factory=dict)  # (sys, comp) -> seq
 
 
 class Runner:
@@ -125,6 +142,13 @@ class Runner:
         self.observed = Observed()
         self.frame = LocalFrame(scenario.home.lat_deg, scenario.home.lon_deg)
         self.link_faults = [f for f in scenario.faults if f.kind == "gcs_link_loss"]
+        # Where a link fault begins or ends (within the run, once the ground station talks):
+        # the world holds still there too, for the heartbeat that fixes when the loss began.
+        duration = scenario.duration_s or DEFAULT_DURATION_S
+        self.link_edges_s = tuple(sorted(
+            {t for f in self.link_faults for t in (f.start_s, f.start_s + f.duration_s)
+             if UPLOAD_AT_S < t < duration}))  # fmt: skip
+        self.pause_times_s = tuple(sorted({*plan.pause_times_s, *self.link_edges_s}))
         params = [f"{name}={value!r}" for name, value in plan.params]
         if not self.link_faults and not any(p.startswith("FS_GCS_ENABLE=") for p in params):
             params.append("FS_GCS_ENABLE=2")
@@ -147,7 +171,7 @@ class Runner:
         sim_port, gcs_port = free_udp_port(), free_udp_port()
         truth_path = self.work_dir / "truth.csv"
         log_dir = self.work_dir / "logs"
-        duration = self.scenario.duration_s or 300.0
+        duration = self.scenario.duration_s or DEFAULT_DURATION_S
         endpoint = await UdpLink.open(f"udpin:127.0.0.1:{gcs_port}")
         self._gs = GroundStation(endpoint)
         param_args = [arg for p in self.params for arg in ("--param", p)]
@@ -170,7 +194,7 @@ class Runner:
             ],
             self.work_dir / "autopilot.out",
         )
-        pause_args = [arg for t in self.plan.pause_times_s for arg in ("--pause-at", repr(t))]
+        pause_args = [arg for t in self.pause_times_s for arg in ("--pause-at", repr(t))]
         self._sim = Process(
             "sitl",
             [
@@ -200,6 +224,7 @@ class Runner:
             ended = time.monotonic()
             sim_code = self._sim.stop()
             self._autopilot.stop()
+            await self._drain()
             endpoint.close()
         if self.failure is None and sim_code not in (0, -signal.SIGINT):
             self.failure = f"simulator exited {sim_code}: {self._sim.tail(1)}"
@@ -207,25 +232,36 @@ class Runner:
         startup = None if first_frame is None else first_frame - launched
         return self._score(truth_path, log_dir, ended - (first_frame or launched), startup)
 
+    async def _drain(self) -> None:
+        """What the vehicle sent before it stopped and the ground station had not read yet.
+
+        The simulator's exit ends the conversation, and it may come before the ground
+        station, held back by the machine, has read the telemetry of the last frames: that
+        would drop their samples from the scored figures by chance. Both processes have
+        stopped here, so what they sent is all in the socket, and nothing more comes.
+        """
+        gs = self._gs
+        assert gs is not None
+        while gs.endpoint.pending():
+            self._heard(await gs.receive(DRAIN_WAIT_S))
+
     async def _fly(self) -> None:
         plan = self.plan
-        if self.items:
-            await self._next_pause()  # at UPLOAD_AT_S
-            await self._until(
-                lambda: self._gs is not None and self._gs.heartbeat is not None,
-                "no heartbeat from the autopilot",
-            )
-            await self._upload()
-            self._resume()
-        await self._next_pause()  # at auto_start_s
-        await self._engage()
         steps = list(plan.guided)
-        while steps and steps[0].at_s <= plan.auto_start_s:
-            await self._guided(steps.pop(0))
-        self._resume()
-        for step in steps:
+        for at_s in self.pause_times_s:  # the world holds still at each, in turn
             await self._next_pause()
-            await self._guided(step)
+            if self.items and at_s == UPLOAD_AT_S:
+                await self._until(
+                    lambda: self._gs is not None and self._gs.heartbeat is not None,
+                    "no heartbeat from the autopilot",
+                )
+                await self._upload()
+            if at_s == plan.auto_start_s:
+                await self._engage()
+            while steps and steps[0].at_s <= at_s:
+                await self._guided(steps.pop(0))
+            if at_s in self.link_edges_s:
+                await self._link_edge()
             self._resume()
         if not self.items:
             await self._until(lambda: False, None)  # to the scenario's end
@@ -285,6 +321,20 @@ class Runner:
         await self._command(
             command_long(CONFIRM, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION), "heading target"
         )
+
+    async def _link_edge(self) -> None:
+        """A `gcs_link_loss` fault begins or ends here: a heartbeat goes out while the world
+        holds still, confirmed before it moves on, so the vehicle last (or again) heard its
+        ground station at this moment in every run. A heartbeat sent while the world runs
+        reaches the vehicle over UDP a frame or two after it was due, as the machine's load
+        decides, and the GCS failsafe would trip on a different frame."""
+        gs = self._gs
+        assert gs is not None
+        gs.send(GCS_HEARTBEAT)
+        await self._command(
+            command_long(CONFIRM, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION), "heartbeat"
+        )
+        self._next_heartbeat_usec = gs.time_usec + 1_000_000
 
     async def _command(self, msg: MAVLinkMessage, what: str) -> None:
         self.observed.acks.pop(msg.command, None)
@@ -358,12 +408,31 @@ class Runner:
         gs = self._gs
         assert gs is not None
         messages = await gs.receive(timeout_s)
-        if self._first_frame_wall is None and gs.time_usec > 0:
-            self._first_frame_wall = time.monotonic()
-        for msg in messages:
-            self._observe(msg)
+        self._heard(messages)
         if not messages:  # the simulator holding still silences the telemetry
             self._poll_sim_log()
+        self._heartbeat_if_due()
+
+    def _heard(self, messages: Sequence[MAVLinkMessage]) -> None:
+        """What one datagram from the vehicle brought, in order (both harnesses)."""
+        gs = self._gs
+        assert gs is not None
+        if self._first_frame_wall is None and gs.time_usec > 0:
+            self._first_frame_wall = time.monotonic()
+        last_seq = self.observed.last_seq
+        for msg in messages:
+            sender, seq = (msg.get_srcSystem(), msg.get_srcComponent()), msg.get_seq()
+            before = last_seq.get(sender)
+            if before is not None:
+                self.observed.lost_packets += (seq - before - 1) & 0xFF
+            last_seq[sender] = seq
+            self._observe(msg)
+
+    def _heartbeat_if_due(self) -> None:
+        """The ground station's heartbeat, once a second of the vehicle's time, unless a
+        `gcs_link_loss` fault has the link down."""
+        gs = self._gs
+        assert gs is not None
         now = gs.time_usec
         if now >= self._next_heartbeat_usec:
             if not self._gcs_link_down(now):
@@ -420,12 +489,27 @@ class Runner:
     def _score(
         self, truth_path: Path, log_dir: Path, wall_time: float, startup: float | None
     ) -> dict[str, Any]:
-        obs = self.observed
         # The autopilot names its summary like its tlog; this run's folder holds one.
         summaries = sorted(log_dir.glob("*.summary.json"))
         summary: dict[str, Any] = {}
         if summaries:
             summary = json.loads(summaries[-1].read_text(encoding="utf-8"))
+        truth: Truth | None = None
+        if truth_path.exists() and truth_path.stat().st_size > 0:
+            truth = read_truth(truth_path)
+        return self._scored(truth, summary, wall_time, startup, str(truth_path))
+
+    def _scored(
+        self,
+        truth: Truth | None,
+        summary: dict[str, Any],
+        wall_time: float,
+        startup: float | None,
+        truth_csv: str | None,
+    ) -> dict[str, Any]:
+        """The run's JSON from the simulator's truth and the autopilot's summary (both
+        harnesses: the in-process one hands them over without files)."""
+        obs = self.observed
         reached = [seq for seq in self.nav_seqs if seq in obs.reached]
         result: dict[str, Any] = {
             "waypoints_total": len(self.nav_seqs),
@@ -434,11 +518,8 @@ class Runner:
         }
         metrics: dict[str, Any] = {}
         end_usec = 0
-        truth: Truth | None = None
-        if truth_path.exists() and truth_path.stat().st_size > 0:
-            truth = read_truth(truth_path)
-            if truth.time_usec.size:
-                end_usec = self._end_usec(int(truth.time_usec[-1]))
+        if truth is not None and truth.time_usec.size:
+            end_usec = self._end_usec(int(truth.time_usec[-1]))
         if truth is not None and truth.time_usec.size and obs.engaged_usec is not None:
             metrics = self._metrics(truth, obs.engaged_usec, end_usec)
             metrics |= self._startup(truth, summary)
@@ -459,7 +540,7 @@ class Runner:
         result["reached_at_s"] = {
             str(s): round(t * 1e-6, 3) for s, t in sorted(obs.reached.items())
         }
-        result["truth_csv"] = str(truth_path)
+        result["truth_csv"] = truth_csv
         if self.failure is not None:
             result["failure"] = self.failure
         return result
@@ -501,6 +582,7 @@ class Runner:
             "estimator_position_max_m": _round(max(errors)) if errors else None,
             "gps_position_rms_m": _round(gps_rms),
         }
+        out["energy_wh"] = self._energy_wh(truth, start, end)
         if self.plan.guided:
             out["heading_steps"] = self._heading_steps(truth, end)
         if self.plan.hold_after_s > 0 and obs.complete_usec is not None and self.plan.waypoints:
@@ -546,6 +628,16 @@ class Runner:
                     float(np.degrees(np.max(np.abs(error - math.pi))))
                 )
         return out
+
+    def _energy_wh(self, truth: Truth, start: int, end: int) -> float | None:
+        """What the motors drew from the battery from engaging to the end: the energy
+        proxy a batch weighs tracking against (sitl/scenario_metrics.py)."""
+        boat = load_boat_config(self.boat or self.scenario.boat)
+        motor = boat.motor
+        energy = electrical_energy_wh(
+            truth, start, end, boat.waterjet.count, motor.resistance_ohm, motor.back_emf_vs_per_rad
+        )
+        return round(energy, 4) if math.isfinite(energy) else None  # 0.1 mWh: gains differ
 
     def _heading_steps(self, truth: Truth, end: int) -> list[dict[str, Any]]:
         steps = self.plan.guided
