@@ -81,6 +81,7 @@ class SimEscNode:
         self.log = log
         self.throttle = _Marked(0.0)
         self.heard_usec: int | None = None  # simulated time the last RawCommand was heard
+        self.powered_usec: int | None = None  # simulated time of the first frame
         self.stopped = False  # stopped by the timeout, until a RawCommand comes
         self.commands = 0
         self._said: set[str] = set()
@@ -113,6 +114,13 @@ class SimEscNode:
                 self.stopped = False
                 print(f"sitl: ESC node {self.node.node_id}: RawCommand again at "
                       f"{time_usec / 1e6:.3f} s", file=self.log, flush=True)  # fmt: skip
+        if self.heard_usec is None:
+            # Never commanded yet: still, and the timeout counts from power-up, so a first
+            # RawCommand heard a frame after the first mark is not a stop.
+            if self.powered_usec is None:
+                self.powered_usec = time_usec
+            if time_usec - self.powered_usec <= ESC_TIMEOUT_S * 1e6:
+                return 0.0
         if self.heard_usec is None or time_usec - self.heard_usec > ESC_TIMEOUT_S * 1e6:
             if not self.stopped:
                 self.stopped = True

@@ -316,3 +316,32 @@ def test_the_simulators_esc_stops_its_motor_after_half_a_second_without_raw_comm
     assert all(throttles[t] == pytest.approx(4096 / 8191) for t in throttles if t <= 800_000)
     assert all(throttles[t] == 0.0 for t in throttles if t > 800_000)
     assert sim.esc.stopped
+
+
+def test_the_simulators_esc_counts_its_timeout_from_power_up_not_from_time_zero(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """A first RawCommand heard a frame after the first marks is a late start, not a stop."""
+    ch = channel()
+    settings = DroneCanSettings(interface="virtual", channel=ch)
+    sim = SimCanActuators.open(SimCanOptions(BusConfig("virtual", ch), settings))
+    autopilot = CanNode(CanBus.open(BusConfig("virtual", ch)), NodeIdentity(10, "org.test.ap"))
+    throttles: dict[int, float] = {}
+
+    async def main() -> None:
+        await sim.start()
+        for t in range(30_000, 300_000, 30_000):
+            if t >= 90_000:
+                autopilot.broadcast(RawCommand(cmd=[4096, 4096]), 8)
+            autopilot.broadcast(sync_mark(t), 31)
+            throttles[t] = (await sim.lockstep_command(t)).throttle
+
+    try:
+        asyncio.run(main())
+    finally:
+        sim.close()
+        autopilot.close()
+    assert throttles[30_000] == throttles[60_000] == 0.0  # still until commanded
+    assert throttles[270_000] == pytest.approx(4096 / 8191)
+    assert not sim.esc.stopped
+    assert "motor stopped" not in capsys.readouterr().err
