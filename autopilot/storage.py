@@ -96,9 +96,9 @@ def _fsync_folder(folder: Path) -> None:
     except OSError:
         return  # some systems cannot open a folder; the rename is atomic regardless
     try:
-        os.fsync(fd)
-    except OSError:
-        pass
+        # A folder that cannot be synced (some filesystems refuse) still has the rename.
+        with contextlib.suppress(OSError):
+            os.fsync(fd)
     finally:
         os.close(fd)
 

@@ -177,17 +177,11 @@ class MavProxy:
         """Type `command` again and again (a status, a `param show`) until its answer
         matches `pattern`; fails after the deadline."""
         deadline = time.monotonic() + timeout_s
-        regex = re.compile(pattern)
         while True:
             mark = self.send(command)
             with contextlib.suppress(AssertionError):
-                match = self.expect(r".", mark, timeout_s=1.0)
-                time.sleep(0.2)  # the rest of the answer's lines
-                self._collect()
-                for line in self.lines[mark:]:
-                    if (found := regex.search(line)) is not None:
-                        return found
-                del match
+                # The answer's lines come on the reader's queue: waited on, one second each.
+                return self.expect(pattern, mark, timeout_s=1.0)
             if time.monotonic() > deadline:
                 raise AssertionError(f"`{command}` never showed /{pattern}/:\n{self.text(mark)}")
 
@@ -197,11 +191,10 @@ class MavProxy:
 
     def stop(self) -> int:
         if self.process.poll() is None:
-            try:
-                self.send("exit")  # MAVProxy's own way out; SIGINT after a bound
+            # MAVProxy's own way out; _stop's signals after the bound when it does not take it.
+            with contextlib.suppress(BrokenPipeError, subprocess.TimeoutExpired, AssertionError):
+                self.send("exit")
                 self.process.wait(3.0)
-            except (BrokenPipeError, subprocess.TimeoutExpired, AssertionError):
-                pass
         return _stop(self.process)
 
     def __enter__(self) -> MavProxy:

@@ -85,6 +85,20 @@ class GroundStation:
                 return time.monotonic()
         raise AssertionError(f"the vehicle never showed mode {mode} in {timeout_s} s")
 
+    def wait_vehicle_s(self, seconds: float, timeout_s: float) -> None:
+        """Until the vehicle's own clock (ATTITUDE's time_boot_ms) has run `seconds` on."""
+        start: int | None = None
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+            msg = self.conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.2)
+            if msg is None or msg.get_srcSystem() != 1:
+                continue
+            start = msg.time_boot_ms if start is None else start
+            if msg.time_boot_ms - start >= seconds * 1000:
+                return
+        raise AssertionError(f"the vehicle's clock did not run {seconds} s in {timeout_s} s")
+
     def set_mode(self, mode: int) -> None:
         self.conn.mav.command_long_send(1, 1, 176, 0, 1, mode, 0, 0, 0, 0, 0)
 
@@ -119,7 +133,7 @@ def test_a_mode_change_by_another_station_aborts_at_once_and_keeps_the_gains(
         before = {name: other.param(name) for name in GAINS}
         proc = tune(port, tmp_path / "aborted.tlog")
         other.wait_mode(GUIDED, timeout_s=60.0)  # armed by the tune, flying its plan
-        time.sleep(1.0)  # ten seconds of the boat's time into the manoeuvre
+        other.wait_vehicle_s(10.0, timeout_s=20.0)  # ten seconds into the manoeuvre
         other.set_mode(MANUAL)
         changed = other.wait_mode(MANUAL, timeout_s=5.0)
         out, err = proc.communicate(timeout=30)
