@@ -289,8 +289,11 @@ def test_esc_status_is_rpm_and_telemetry_until_silence_is_said_and_rpm_stops() -
         esc.close()
 
 
-def test_the_simulators_esc_stops_its_motor_after_half_a_second_without_raw_command() -> None:
-    """Simulated time: RawCommand until 0.3 s, then only the lockstep marks go on."""
+def _esc_throttles(
+    commanded: Callable[[int], bool], until_usec: int
+) -> tuple[dict[int, float], Any]:
+    """The simulator's ESC in lockstep on a virtual bus: a mark every 30 ms frame, a
+    RawCommand before it in the frames `commanded` says; its throttle at each frame."""
     ch = channel()
     settings = DroneCanSettings(interface="virtual", channel=ch)
     sim = SimCanActuators.open(SimCanOptions(BusConfig("virtual", ch), settings))
@@ -299,18 +302,23 @@ def test_the_simulators_esc_stops_its_motor_after_half_a_second_without_raw_comm
 
     async def main() -> None:
         await sim.start()
-        for t in range(30_000, 1_200_000, 30_000):
-            if t <= 300_000:
+        for t in range(30_000, until_usec, 30_000):
+            if commanded(t):
                 autopilot.broadcast(RawCommand(cmd=[4096, 4096]), 8)
             autopilot.broadcast(sync_mark(t), 31)
-            command = await sim.lockstep_command(t)
-            throttles[t] = command.throttle
+            throttles[t] = (await sim.lockstep_command(t)).throttle
 
     try:
         asyncio.run(main())
     finally:
         sim.close()
         autopilot.close()
+    return throttles, sim
+
+
+def test_the_simulators_esc_stops_its_motor_after_half_a_second_without_raw_command() -> None:
+    """Simulated time: RawCommand until 0.3 s, then only the lockstep marks go on."""
+    throttles, sim = _esc_throttles(lambda t: t <= 300_000, 1_200_000)
     assert sim.sync_late == 0
     assert throttles[300_000] == pytest.approx(4096 / 8191)
     assert all(throttles[t] == pytest.approx(4096 / 8191) for t in throttles if t <= 800_000)
@@ -322,25 +330,7 @@ def test_the_simulators_esc_counts_its_timeout_from_power_up_not_from_time_zero(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     """A first RawCommand heard a frame after the first marks is a late start, not a stop."""
-    ch = channel()
-    settings = DroneCanSettings(interface="virtual", channel=ch)
-    sim = SimCanActuators.open(SimCanOptions(BusConfig("virtual", ch), settings))
-    autopilot = CanNode(CanBus.open(BusConfig("virtual", ch)), NodeIdentity(10, "org.test.ap"))
-    throttles: dict[int, float] = {}
-
-    async def main() -> None:
-        await sim.start()
-        for t in range(30_000, 300_000, 30_000):
-            if t >= 90_000:
-                autopilot.broadcast(RawCommand(cmd=[4096, 4096]), 8)
-            autopilot.broadcast(sync_mark(t), 31)
-            throttles[t] = (await sim.lockstep_command(t)).throttle
-
-    try:
-        asyncio.run(main())
-    finally:
-        sim.close()
-        autopilot.close()
+    throttles, sim = _esc_throttles(lambda t: t >= 90_000, 300_000)
     assert throttles[30_000] == throttles[60_000] == 0.0  # still until commanded
     assert throttles[270_000] == pytest.approx(4096 / 8191)
     assert not sim.esc.stopped
