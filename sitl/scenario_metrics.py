@@ -269,11 +269,13 @@ def corner_response(
 
     The corner is passed when the boat crosses the bisector of the turn at the
     waypoint (half way round, whatever the guidance did): `corner_s` is that time.
-    Within `horizon_s` after it (and before the next waypoint), `overshoot_m` is
-    how far the boat went past the new leg, to the outside of the turn, and
-    `settle_s` how long it took to be back within `band_m` of the new leg's line to
-    stay there for `hold_s` (`settled` False if it never did). Later wander, the
-    GPS's bias taking the boat off the line, belongs to the leg, not the corner.
+    `settle_s` is how long the boat took to be back within `band_m` of the new
+    leg's line to stay there for `hold_s` (`settled` False if it never did before
+    the next waypoint), and `overshoot_m` how far it went past the new leg, to the
+    outside of the turn, until it had settled (at most `horizon_s`). Later wander
+    belongs to the leg, not the corner: the GPS's bias taking the boat off the line,
+    or a short leg's end, where a boat slowing to its last waypoint in a beam
+    current is set across by it.
     `speed_in_mps` is the speed over ground 5 s before the corner, `speed_min_mps`
     the least within 5 s of it.
     """
@@ -311,6 +313,7 @@ def corner_response(
             start = i
         if tt[k + i] - tt[k + start] >= hold_usec:
             settle = (tt[k + start] - t_corner) * 1e-6
+            window[i + 1 :] = False  # the corner ends where it has settled
             break
     speed = _speed(tt, n, e)
     near = (tt >= t_corner - 5e6) & (tt <= t_corner + 5e6)

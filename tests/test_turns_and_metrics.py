@@ -139,6 +139,21 @@ def test_corner_response_measures_the_way_past_the_new_leg_and_the_settling() ->
     assert out["speed_in_mps"] == pytest.approx(1.0, abs=0.01)
 
 
+def test_corner_overshoot_ends_where_the_boat_has_settled() -> None:
+    # Past the east leg by 0.6 m a second after the corner, within 1 m at once; 15 s
+    # later, slowing to a short leg's end in a beam current, set 1.5 m across: the leg's
+    # wander, not the corner's overshoot.
+    s = np.arange(0.0, 80.0, 0.01)
+    bump = 0.6 * np.exp(-((s - 41.0) ** 2)) + 1.5 * np.exp(-(((s - 55.0) / 2.0) ** 2))
+    north = np.where(s < 40.0, s, 40.0 + bump)
+    east = np.where(s < 40.0, 0.0, s - 40.0)
+    before = LegSpan((0.0, 0.0), (40.0, 0.0), 0, int(40e6))
+    after = LegSpan((40.0, 0.0), (40.0, 40.0), int(40e6), int(79e6))
+    out = corner_response(truth(north, east), before, after)
+    assert out["settled"] is True and out["settle_s"] == 0.0
+    assert out["overshoot_m"] == pytest.approx(0.6, abs=0.01)
+
+
 def test_legs_are_split_where_the_boat_passes_the_corner() -> None:
     s = np.arange(0.0, 80.0, 0.01)
     tr = truth(np.minimum(s, 40.0), np.maximum(s - 40.0, 0.0))
