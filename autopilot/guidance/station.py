@@ -34,6 +34,14 @@ circle). With LOIT_KP near the hull's coasting rate (its low-speed drag over
 its mass, about 0.1/s) the speed wanted at each distance is one the boat
 coasts to the point from: it arrives with the motor already idle.
 
+Under way (returning, holding), where the boat is comes from `_steady_position`:
+the estimated position with the GPS's bias averaged out, the velocity integrated
+and pulled towards the estimate over STEADY_TC_S. The bias wanders by a metre
+over a minute; a keeper that follows the estimate follows it, and the true
+position with it (in loiter_current.toml, seeds 22 and 31-33, the true RMS
+distance falls from 1.5-2.1 m to 1.0-1.9 m; the largest falls in three of the four
+and rises from 4.5 to 5.6 m in one).
+
 Astern with no speed wanted is a setpoint of -0.0 m/s: the loops keep the
 bucket down for it (`autopilot.control.loops`), so a return that pauses to
 turn does not flick the bucket up and down.
@@ -74,6 +82,9 @@ HOLD_LOOK_M = 5.0  # in HOLD, an error across the bow is steered out over this d
 AXIS_OFFSET_MAX_RAD = math.radians(35.0)
 AXIS_SWITCH_M = 1.0  # returning along the line, the aim this far behind changes the end
 AXIS_CRAB_GAIN = 0.1  # 1/s: the crab's integral rate per radian of across error
+# The GPS's bias has a correlation time of about a minute: averaged over two, it shrinks
+# (300 s did no better: the velocity's own errors then add up).
+STEADY_TC_S = 120.0
 
 
 class StationState(Enum):
@@ -103,6 +114,7 @@ class StationKeeper:
         self._rest_end_yaw = 0.0  # the heading the last pushed rest ended on
         self._crab_rad = 0.0  # the integral of the across error in the axis modes
         self._crab_usec: int | None = None
+        self._steady: tuple[float, float] | None = None  # `_steady_position`
 
     def distance_m(self, nav: NavState) -> float:
         return math.hypot(self.north_m - nav.north_m, self.east_m - nav.east_m)
@@ -183,7 +195,7 @@ class StationKeeper:
         estimate's follows the position's bias a little); the position wins again when it
         says the boat is `REST_TRUST_M` beyond the radius, more than the bias explains.
         """
-        estimated = (nav.north_m, nav.east_m)
+        estimated = self._steady_position(nav, dt, gps_velocity)
         if self._here is None or self.state is not StationState.REST:
             self._here = estimated
             return estimated
@@ -202,6 +214,23 @@ class StationKeeper:
         if self.distance_m(nav) > radius + REST_TRUST_M:
             self._here = estimated
         return self._here
+
+    def _steady_position(
+        self, nav: NavState, dt: float, gps_velocity: tuple[float, float] | None
+    ) -> tuple[float, float]:
+        """The estimated position with the GPS's wandering bias averaged out: the velocity
+        integrated, pulled towards the estimate over STEADY_TC_S."""
+        if self._steady is None:
+            self._steady = (nav.north_m, nav.east_m)
+            return self._steady
+        vn, ve = gps_velocity if gps_velocity is not None else (nav.vel_north_mps, nav.vel_east_mps)
+        pull = dt / (STEADY_TC_S + dt)
+        sn, se = self._steady
+        self._steady = (
+            sn + vn * dt + pull * (nav.north_m - sn - vn * dt),
+            se + ve * dt + pull * (nav.east_m - se - ve * dt),
+        )
+        return self._steady
 
     def _left_rest(
         self, nav: NavState, here: tuple[float, float], rest_s: float, rest_min_s: float
