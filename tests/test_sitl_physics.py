@@ -29,7 +29,7 @@ from sitl.hull import (
     wind_forces,
     wrap_pi,
 )
-from sitl.station_physics import equilibria
+from sitl.station_physics import equilibria, holdable_drifts
 from sitl.validate import (
     check_bucket,
     check_no_thrust,
@@ -370,3 +370,18 @@ def test_the_hull_holds_still_with_wind_and_current_in_line_but_not_across(
     assert held and min(e.thrust_n for e in held) < 0.1
     assert across and not any(e.feasible for e in across)
     assert min(e.nozzle_deg for e in across) > config.nozzle.max_angle_deg
+
+
+def test_across_the_wind_the_hull_creeps_against_the_push_but_cannot_drift_back_slowly(
+    config: BoatConfig,
+) -> None:
+    """Why a storm hold cycles (sitl/station_physics.py --moving): with a 0.35 m/s current
+    at right angles to 4.5 m/s of wind, steady drifts of 0.1-0.2 m/s against the push can
+    be held, none between the wind's way and the current's, where both push."""
+    env = EnvironmentConfig(
+        wind_speed_mps=4.5, wind_towards_deg=0.0, current_speed_mps=0.35, current_towards_deg=90.0
+    )
+    for speed in (0.1, 0.2):
+        towards = {d for d, _ in holdable_drifts(config, env, speed)}
+        assert 225.0 in towards  # against both: south-west
+        assert not any(0.0 <= d <= 90.0 for d in towards), (speed, sorted(towards))
