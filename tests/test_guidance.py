@@ -12,6 +12,7 @@ from autopilot.guidance import (
     Leg,
     MissionComplete,
     Navigator,
+    StationKeeper,
     StationState,
     Task,
     WaypointReached,
@@ -292,6 +293,23 @@ def test_station_keeping_rests_inside_the_radius_in_still_water() -> None:
     outs = run(navigator, boat, 120)
     assert all(o.setpoint.idle for o in outs)
     assert navigator._station is not None and navigator._station.state is StationState.REST
+
+
+def test_station_keeping_averages_the_gps_bias_but_takes_a_corrected_estimate_at_once() -> None:
+    keeper = StationKeeper(0.0, 0.0)
+    p = Params()
+
+    def nav(t_s: float, north_m: float) -> NavState:
+        return NavState(int(t_s * 1e6), north_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.01,
+                        True, True)  # fmt: skip
+
+    keeper.update(nav(0.0, 0.0), p, 0)
+    # A still boat whose estimate wanders 1 m with the bias: the position steered by
+    # moves a little of it, not all.
+    steady = keeper._steady_position(nav(1.0, 1.0), 1.0, (0.0, 0.0))
+    assert 0.0 < steady[0] < 0.05
+    # A fix back after an outage moves the estimate 8 m: that is no bias, it is taken.
+    assert keeper._steady_position(nav(2.0, 8.0), 1.0, (0.0, 0.0)) == (8.0, 0.0)
 
 
 def test_station_keeping_in_a_current_returns_bow_first_then_holds_without_the_bucket() -> None:

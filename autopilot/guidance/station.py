@@ -85,6 +85,10 @@ AXIS_CRAB_GAIN = 0.1  # 1/s: the crab's integral rate per radian of across error
 # The GPS's bias has a correlation time of about a minute: averaged over two, it shrinks
 # (300 s did no better: the velocity's own errors then add up).
 STEADY_TC_S = 120.0
+# The averaged position and the estimate part by the bias's excursion from its average, a
+# metre or two; further apart, the estimate has been corrected (a fix back after an
+# outage, a filter reset) and is taken at once rather than followed for minutes.
+STEADY_TRUST_M = 5.0
 
 
 class StationState(Enum):
@@ -219,8 +223,12 @@ class StationKeeper:
         self, nav: NavState, dt: float, gps_velocity: tuple[float, float] | None
     ) -> tuple[float, float]:
         """The estimated position with the GPS's wandering bias averaged out: the velocity
-        integrated, pulled towards the estimate over STEADY_TC_S."""
-        if self._steady is None:
+        integrated, pulled towards the estimate over STEADY_TC_S (taken as it is when
+        STEADY_TRUST_M away)."""
+        if self._steady is None or (
+            math.hypot(nav.north_m - self._steady[0], nav.east_m - self._steady[1])
+            > STEADY_TRUST_M
+        ):
             self._steady = (nav.north_m, nav.east_m)
             return self._steady
         vn, ve = gps_velocity if gps_velocity is not None else (nav.vel_north_mps, nav.vel_east_mps)
