@@ -317,7 +317,8 @@ class GcsServer:
         """
         if self._broadcast or self._changed_params:
             return -math.inf
-        return min(self._telemetry.next_due(), self._mission.next_deadline())
+        telemetry, mission = self._telemetry.next_due(), self._mission.next_deadline()
+        return mission if mission < telemetry else telemetry  # min(), without its call
 
     def tick(self, now: float) -> dict[int, list[Message]]:
         """Everything due at `now`, per link: telemetry, re-requests and broadcasts."""

@@ -202,8 +202,9 @@ class Telemetry:
         return [] if message is None else [message]
 
     def next_due(self) -> float:
-        """When the next message of any link falls due."""
-        return min((s.next_due() for s in self._schedules.values()), default=math.inf)
+        """When the next message of any link falls due (asked after every simulator frame)."""
+        dues = [schedule.next_due() for schedule in self._schedules.values()]
+        return min(dues) if dues else math.inf
 
     def due(self, now: float, snapshot: VehicleSnapshot) -> dict[int, list[mav.MAVLink_message]]:
         built: dict[int, list[mav.MAVLink_message]] = {}

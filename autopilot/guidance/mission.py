@@ -75,6 +75,10 @@ class MissionRunner:
         self._leg: Leg | None = None
         self._arrived_usec: int | None = None
         self.done = False
+        # target() depends on the walk's state alone (current item, leg, jumps, speed,
+        # arrival), which changes only in _enter and at arrival: it is built once per change,
+        # not once per control tick.
+        self._target: MissionTarget | None = None
 
     @property
     def has_nav_items(self) -> bool:
@@ -121,6 +125,7 @@ class MissionRunner:
         return self._enter(max(1, seq), (north_m, east_m))
 
     def _enter(self, seq: int, leg_start: tuple[float, float]) -> list[GuidanceEvent]:
+        self._target = None
         nav_seq, self._speed = self._walk(seq, self._jumps, self._speed)
         self._arrived_usec = None
         if nav_seq is None:
@@ -133,8 +138,15 @@ class MissionRunner:
         return [CurrentItemChanged(nav_seq)]
 
     def target(self) -> MissionTarget | None:
+        """The current item as guidance flies it (the same object until the walk moves on:
+        read it, do not change it)."""
         if self.done or self._leg is None:
             return None
+        if self._target is None:
+            self._target = self._current_target(self._leg)
+        return self._target
+
+    def _current_target(self, leg: Leg) -> MissionTarget:
         item = self.items[self.current_seq]
         following, next_speed = self._walk(self.current_seq + 1, dict(self._jumps), self._speed)
         stops = item.command in (NAV_LOITER_TIME, NAV_LOITER_UNLIM) or (
@@ -144,11 +156,11 @@ class MissionRunner:
         next_leg = None
         if not final and following is not None:
             end = self.position_of(following)
-            next_leg = Leg(self._leg.end_n, self._leg.end_e, end[0], end[1])
+            next_leg = Leg(leg.end_n, leg.end_e, end[0], end[1])
         return MissionTarget(
             seq=self.current_seq,
             command=item.command,
-            leg=self._leg,
+            leg=leg,
             speed_mps=self._speed,
             final=final,
             arrived=self._arrived_usec is not None,
@@ -177,6 +189,7 @@ class MissionRunner:
             if not (close or self._leg.passed_end(north_m, east_m)):
                 return []
             self._arrived_usec = time_usec
+            self._target = None
             events.append(WaypointReached(self.current_seq))
         if item.command == NAV_LOITER_UNLIM:
             return events
