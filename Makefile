@@ -15,10 +15,11 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test,lint]'
 	@touch $(STAMP)
 
-# The simulator's numba functions compiled into their cache (3-4 s the first time, after
+# The simulator's and the estimator's numba functions compiled into their cache (3-4 s the first time, after
 # a fresh clone or an edit of their source; under a second after), so no run pays it.
 warm: $(STAMP)
 	@$(BIN)/python -m sitl.warm
+	@$(BIN)/python -c "from autopilot.estimation.covariance import warm; warm()"
 
 # The simulator and the autopilot in real time; ground station on UDP 14550. Ctrl-C stops.
 run: warm

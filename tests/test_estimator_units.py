@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.estimation import (
     Estimator,
     EstimatorConfig,
+    covariance,
     mag_heading,
     nis_2d,
     tilt_from_accel,
@@ -324,6 +326,50 @@ def test_hand_written_scalar_update_equals_filterpys(seed: int, state: int) -> N
     assert np.allclose(np.array(flt.x), x_ref[:, 0], rtol=1e-10, atol=1e-12)
     assert np.allclose(flt.P, p_ref, rtol=1e-9, atol=1e-12)
     assert np.array_equal(flt.P, flt.P.T)  # v v^T keeps it exactly symmetric
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_gps_fix_fused_equals_filterpys_joint_update(seed: int) -> None:
+    """Position and velocity as four scalar updates against the library's one joint
+    (Joseph-form) update of the four with R diagonal."""
+    flt = _filter()
+    _correlated(flt, seed)
+    x0, p0 = np.array(flt.x).reshape(DIM_X, 1), flt.P.copy()
+    h = np.zeros((4, DIM_X))
+    h[0, 0] = h[1, 1] = h[2, 2] = h[3, 3] = 1.0
+    z, r = np.array([3.0, -2.0, 0.4, 1.1]), np.diag([2.25, 2.25, 0.09, 0.09])
+    x_ref, p_ref = filterpy_kalman.update(x0, p0, z, r, h)
+    flt.fuse_position_velocity((3.0, -2.0), 2.25, (0.4, 1.1), 0.09)
+    assert np.allclose(np.array(flt.x), x_ref[:, 0], rtol=1e-9, atol=1e-12)
+    assert np.allclose(flt.P, p_ref, rtol=1e-9, atol=1e-12)
+
+
+def _interpreted(function: Any) -> Any:
+    """The Python a numba function was compiled from (itself without numba)."""
+    return getattr(function, "py_func", function)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_compiled_covariance_algebra_gives_the_interpreted_bits(seed: int) -> None:
+    """numba compiles covariance.py without fastmath: the same bits as the Python it is
+    compiled from (the fallback without numba), and F P F^T + Q to rounding."""
+    rng = np.random.default_rng(seed)
+    a = rng.normal(0.0, 1.0, (DIM_X, DIM_X))
+    p0, q = a @ a.T + DIM_X * np.eye(DIM_X), np.diag(rng.uniform(0.0, 1e-3, DIM_X))
+    dt, dvn, dve, c, s = rng.normal(0.0, 0.1, 5).tolist()
+    compiled, interpreted = p0.copy(), p0.copy()
+    covariance.propagate(compiled, np.empty_like(p0), q, dt, dvn, dve, c, s)
+    _interpreted(covariance.propagate)(interpreted, np.empty_like(p0), q, dt, dvn, dve, c, s)
+    assert np.array_equal(compiled, interpreted)
+    f = np.eye(DIM_X)
+    f[0, 2] = f[1, 3] = dt
+    f[4, 5] = -dt
+    f[2, 4], f[3, 4], f[2, 6], f[2, 7], f[3, 6], f[3, 7] = -dve, dvn, -c, s, -s, -c
+    assert np.allclose(compiled, f @ p0 @ f.T + q, rtol=1e-12, atol=1e-12)
+    v_compiled, v_interpreted = np.empty(DIM_X), np.empty(DIM_X)
+    root = covariance.fuse_scalar(compiled, 4, 0.04, v_compiled)
+    assert root == _interpreted(covariance.fuse_scalar)(interpreted, 4, 0.04, v_interpreted)
+    assert np.array_equal(compiled, interpreted) and np.array_equal(v_compiled, v_interpreted)
 
 
 def test_yaw_fusion_wraps_the_innovation_and_the_state() -> None:

@@ -18,18 +18,20 @@ integrates velocity. The yaw rate is therefore an output (gyro minus the
 estimated bias), not a state of its own: the gyro measures it directly at
 100 Hz, and a state would only be a lagged copy of it.
 
-filterpy, and where not: the GPS fixes (5 Hz) are fused by filterpy's
-`kalman.update`, the library's textbook (Joseph-form) update with the 2x2 R.
-The hot path is hand-written: the filter runs inside the autopilot, in lockstep
-with the simulator, with about 100 us per 30 ms frame for everything, and
-filterpy's generic `ExtendedKalmanFilter.predict` costs 8 us and its `update`
-18-20 us per call (fresh 8x8 arrays, an inverse, deep copies); at 100 Hz of
-prediction and 50 Hz of heading that alone would be 110 us a frame. So:
+Why not filterpy: the filter runs inside the autopilot, in lockstep with the
+simulator, with about 100 us per 30 ms frame for everything, and filterpy's
+generic `ExtendedKalmanFilter.predict` costs 8 us and its `update` 18-20 us per
+call (fresh 8x8 arrays, an inverse, deep copies), its `kalman.update` of a GPS
+fix 50 us; at 100 Hz of prediction, 50 Hz of heading and 5 Hz of GPS that alone
+would be 120 us a frame. filterpy's `kalman.update` stays the reference the
+updates here are checked against (tests/test_estimator_units.py). So:
 
 - x is a list of 8 Python floats: the mean is touched element by element, which
   is several times faster on floats than on numpy items.
-- P is one 8x8 numpy array updated only in place, F is preallocated and Q is
-  built once per step length; P = F P F^T + Q is two `dot`s into scratch arrays.
+- P is one 8x8 numpy array updated only in place, and Q is built once per step
+  length. The algebra on P (the prediction, the scalar updates) is compiled by numba
+  in `covariance.py`: as numpy calls on 8x8 arrays it cost 2-4 us a call, nearly all
+  of it the calls' overhead.
 - The state moves every IMU sample, but the covariance prediction is batched:
   done once for the samples since the last one, when a measurement is about to
   use P or after COVARIANCE_BATCH_MAX samples (see `_propagate_p`). With the
@@ -39,8 +41,7 @@ prediction and 50 Hz of heading that alone would be 110 us a frame. So:
   linear measurements): S is a number, so no inverse, and the gain is the
   column P[:, j] / S.
 - The update is the textbook (not Joseph) P = P - K S K^T, with K S K^T formed as v v^T,
-  v = P H^T / sqrt(S), so that it is exactly symmetric, and applied in place
-  by one BLAS rank-one update (scipy's `dger`) instead of three numpy passes.
+  v = P H^T / sqrt(S), so that it is exactly symmetric, applied in place.
 """
 
 from __future__ import annotations
@@ -48,30 +49,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from filterpy import kalman
-from scipy.linalg.blas import dger as _rank_one_update
 
+from autopilot.estimation import covariance
 from autopilot.estimation.attitude import wrap_angle
 
 N, E, VN, VE, YAW, BG, BAX, BAY = range(8)
 DIM_X = 8
 
 
-def _selector(*states: int) -> np.ndarray:
-    """H for a measurement of the given states themselves."""
-    h = np.zeros((len(states), DIM_X))
-    for row, state in enumerate(states):
-        h[row, state] = 1.0
-    return h
-
-
-_H_POSITION = _selector(N, E)
-_H_VELOCITY = _selector(VN, VE)
-_H_POSITION_VELOCITY = _selector(N, E, VN, VE)
 # IMU samples whose covariance prediction may be done as one (a 30 ms simulator frame).
 COVARIANCE_BATCH_MAX = 3
 _Q_CACHE_SIZE = 16
-_ROW = DIM_X  # stride of a row in the flat view of P or F
+_ROW = DIM_X  # stride of a row in the flat view of P
 # The entries of P behind the reported standard deviations, as indices into its flat view.
 _STD_ENTRIES = np.array(
     [
@@ -92,14 +81,9 @@ class NavFilter:
 
     __slots__ = (
         "P",
-        "_F",
         "_FP",
-        "_FT",
-        "_PT",
-        "_P_cols",
         "_batch_dt",
         "_batch_q",
-        "_f",
         "_p",
         "_pending_c",
         "_pending_dt",
@@ -135,22 +119,17 @@ class NavFilter:
         self.P = np.diag(
             [1e4, 1e4, 1e2, 1e2, math.pi**2, init_gyro_bias_std**2] + [init_accel_bias_std**2] * 2
         )
-        self._F = np.eye(DIM_X)
-        self._f = self._F.reshape(-1)  # a flat view: one index per entry set
-        self._FT = self._F.T
         self._FP = np.empty((DIM_X, DIM_X))  # scratch for F P
         self._q_by_dt: dict[float, np.ndarray] = {}
-        self._batch_dt = math.nan  # the batch length F's constant entries and _batch_q are for
+        self._batch_dt = math.nan  # the batch length _batch_q is for
         self._batch_q = self._q(0.0)
         # The IMU steps whose covariance prediction is still to do, and their sums.
         self._pending_steps = 0
         self._pending_dt = self._pending_dvn = self._pending_dve = 0.0
         self._pending_c = self._pending_s = 0.0
-        # Views made once: creating a numpy view costs as much as the arithmetic on it.
-        self._P_cols = [self.P[:, j] for j in range(DIM_X)]
+        # A view made once: creating a numpy view costs as much as the arithmetic on it.
         self._p = self.P.reshape(-1)  # flat view: one index per entry read
-        self._PT = self.P.T  # Fortran-ordered view, for BLAS to update P in place
-        if not (self._PT.flags.f_contiguous and np.shares_memory(self._p, self.P)):
+        if not np.shares_memory(self._p, self.P):
             raise RuntimeError("P must be one C-contiguous array for the in-place updates")
         self._v = np.empty(DIM_X)  # scratch for P H^T / sqrt(S) of a scalar update
 
@@ -234,24 +213,15 @@ class NavFilter:
         COVARIANCE_BATCH_MAX samples, whichever is shorter.
         """
         dt = self._pending_dt
-        c, s = self._pending_c, self._pending_s
-        # F: identity but for these.
-        f = self._f
         if dt != self._batch_dt:  # batches mostly repeat their length
             self._batch_dt = dt
-            f[N * _ROW + VN] = f[E * _ROW + VE] = dt
-            f[YAW * _ROW + BG] = -dt
             self._batch_q = self._q(dt)
-        f[VN * _ROW + YAW] = -self._pending_dve
-        f[VE * _ROW + YAW] = self._pending_dvn
-        f[VN * _ROW + BAX] = -c
-        f[VN * _ROW + BAY] = s
-        f[VE * _ROW + BAX] = -s
-        f[VE * _ROW + BAY] = -c
-        # P = F P F^T + Q
-        np.dot(self._F, self.P, out=self._FP)
-        np.dot(self._FP, self._FT, out=self.P)
-        np.add(self.P, self._batch_q, out=self.P)
+        # P = F P F^T + Q, F the identity but for dt, the velocity change and the heading's
+        # cosine and sine summed over the batch (see covariance.propagate).
+        covariance.propagate(
+            self.P, self._FP, self._batch_q, dt, self._pending_dvn, self._pending_dve,
+            self._pending_c, self._pending_s,
+        )  # fmt: skip
         self._pending_steps = 0
         self._pending_dt = self._pending_dvn = self._pending_dve = 0.0
         self._pending_c = self._pending_s = 0.0
@@ -287,48 +257,36 @@ class NavFilter:
         """Fuse a measurement of state j alone (H = e_j) with innovation y and variance R = r."""
         if self._pending_steps:
             self._propagate_p()
-        pht = self._P_cols[j]  # P H^T: a view, read before P changes
-        s = float(pht[j]) + r  # S = H P H^T + R
-        root_s = math.sqrt(s)
-        # v = P H^T / sqrt(S), so that K = v / sqrt(S) and K S K^T = v v^T (exactly symmetric).
-        v = np.divide(pht, root_s, out=self._v)
+        # v = P H^T / sqrt(S), so that K = v / sqrt(S); P = P - K S K^T = P - v v^T.
+        root_s = covariance.fuse_scalar(self.P, j, r, self._v)
         # x = x + K y
         gain = y / root_s
         x = self.x
-        for i, v_i in enumerate(v.tolist()):
+        for i, v_i in enumerate(self._v.tolist()):
             x[i] += v_i * gain
-        # P = P - K S K^T = P - v v^T, in place by BLAS: P^T is the same array in Fortran order.
-        _rank_one_update(-1.0, v, v, a=self._PT, overwrite_a=True)
 
-    def _fuse(self, h: np.ndarray, z: tuple[float, ...], r_diag: tuple[float, ...]) -> None:
-        """Fuse a GPS measurement z = H x + v, R = diag(r_diag), with filterpy's update.
-
-        At 5 Hz its cost (about 17 us a call) hardly matters, and the library's
-        Joseph-form update is the reference the scalar updates above are checked against.
-        """
-        if self._pending_steps:
-            self._propagate_p()
-        x = np.array(self.x).reshape(DIM_X, 1)
-        x, p = kalman.update(x, self.P, np.array(z), np.diag(r_diag), h)
-        self.x[:] = x[:, 0].tolist()
-        # In place, so the views of P stay valid; averaged with its transpose because
-        # the Joseph form is symmetric only to rounding, and the scalar updates keep
-        # P exactly symmetric from here on.
-        np.add(p, p.T, out=self.P)
-        self.P *= 0.5
+    def _fuse_states(self, first: int, z0: float, z1: float, var: float) -> None:
+        """Fuse a measurement of states `first` and `first + 1` themselves (a GPS position
+        or velocity) whose two errors are independent with variance `var` each: as two
+        scalar updates, the second's innovation taken after the first. For a diagonal R
+        and a linear measurement that is exactly the joint update."""
+        x = self.x
+        self._fuse_scalar(first, z0 - x[first], var)
+        self._fuse_scalar(first + 1, z1 - x[first + 1], var)
 
     def fuse_position(self, zn: float, ze: float, var: float) -> None:
-        self._fuse(_H_POSITION, (zn, ze), (var, var))
+        self._fuse_states(N, zn, ze, var)
 
     def fuse_velocity(self, zn: float, ze: float, var: float) -> None:
-        self._fuse(_H_VELOCITY, (zn, ze), (var, var))
+        self._fuse_states(VN, zn, ze, var)
 
     def fuse_position_velocity(
         self, pos: tuple[float, float], pos_var: float, vel: tuple[float, float], vel_var: float
     ) -> None:
-        """A fix's position and velocity in one update: the same result as one after the
-        other (their errors are independent), for one call of filterpy instead of two."""
-        self._fuse(_H_POSITION_VELOCITY, (*pos, *vel), (pos_var, pos_var, vel_var, vel_var))
+        """A fix's position and velocity: the same result as one joint update (their errors
+        are independent)."""
+        self._fuse_states(N, *pos, pos_var)
+        self._fuse_states(VN, *vel, vel_var)
 
     def fuse_yaw(self, y: float, var: float) -> None:
         """Fuse a heading measurement by its wrapped innovation y (from `yaw_innovation`)."""
