@@ -34,6 +34,8 @@ from drivers.mavlink.specs import SPECS, MAVLinkMessage, MessageSpec
 MAGIC_V2 = 0xFD
 MAGIC_V1 = 0xFE
 HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_HEADER_AFTER_MAGIC = struct.Struct("<BBBBBBHB")
+_MAGIC_V2_BYTE = bytes((MAGIC_V2,))
 _HEADER_LEN = 10
 _CRC = struct.Struct("<H")
 _SIGNATURE_LEN = SIGNATURE_LEN
@@ -170,13 +172,11 @@ class Encoder:
         mav.seq = (seq + 1) & 0xFF
         self.packets += 1
         msgid = spec.msgid
-        header = HEADER_V2.pack(
-            MAGIC_V2, end, flags, 0, seq, mav.srcSystem, mav.srcComponent,
-            msgid & 0xFFFF, msgid >> 16,
-        )  # fmt: skip
-        body = header[1:] + payload[:end]
-        crc = _crc(body + bytes((spec.crc_extra,)))
-        packet = header[:1] + body + _CRC.pack(crc)
+        # The CRC covers the header after its magic byte and the payload, then CRC_EXTRA.
+        body = _HEADER_AFTER_MAGIC.pack(
+            end, flags, 0, seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16
+        ) + payload[:end]  # fmt: skip
+        packet = _MAGIC_V2_BYTE + body + _CRC.pack(_crc(body + _CRC_EXTRA_BYTES[msgid]))
         if signing is not None:
             packet += signing.sign(self.link_id, packet)
         return packet
