@@ -329,8 +329,9 @@ def decode_actuators(raw: RawPacket, previous: ActuatorCommand | None = None) ->
             )
             value = clamped
         out.append(value)
-    used = [f"controls[{i}]={x}" for i, x in enumerate(v[5:18], start=3) if x != 0.0]
-    if used:
+    unused = v[5:18]
+    if any(unused):  # what a channel holds when it is not 0.0 (NaN too): said, once a kind
+        used = [f"controls[{i}]={x}" for i, x in enumerate(unused, start=3) if x != 0.0]
         issues.append(
             Issue("unused_channel", f"unused channel(s) set at {t} us: {', '.join(used)}")
         )
