@@ -196,7 +196,7 @@ class InProcessRunner(Runner):
         if vehicle.has_gcs_input():
             await vehicle.serve_gcs()
         if gs.endpoint.pending():
-            self._heard(await gs.receive(0.0))
+            self._heard(gs.take())
             self._heartbeat_if_due()
             return
         self._heartbeat_if_due()

@@ -37,8 +37,15 @@ class GroundStation:
 
     async def receive(self, timeout_s: float) -> list[MAVLinkMessage]:
         datagram = await self.endpoint.recv(timeout_s)
-        if datagram is None:
-            return []
+        return [] if datagram is None else self._read(datagram)
+
+    def take(self) -> list[MAVLinkMessage]:
+        """The messages of the datagram waiting, if any, without waiting or yielding to the
+        event loop (a vehicle in the same process, stepped by the caller: harness/)."""
+        datagram = self.endpoint.recv_nowait()
+        return [] if datagram is None else self._read(datagram)
+
+    def _read(self, datagram: bytes) -> list[MAVLinkMessage]:
         messages = self.parser.feed(datagram)
         for msg in messages:
             if msg.get_srcSystem() != VEHICLE_SYSID:
