@@ -6,6 +6,9 @@
    the first frame) through the two-process harness (`python -m sitl.scenario`'s)
    and the in-process one, best of `--runs` each, side by side with the ratio;
    and each one's wall time per run including its start-up. Goal: 400x in-process.
+   Then where an in-process frame's time goes: one more run with a timer around each
+   part (the vehicle's core, its telemetry, the HIL decoding and answer, the world,
+   the frame's encoding, the answer's decoding, the ground station), in us a frame.
 2. Jobs per minute on this machine with one and with two jobs at once: `--jobs`
    square jobs (one seed each) on a local Ray, timed from the first job's start to
    the last one's end (Ray's own start-up apart, printed).
@@ -30,13 +33,19 @@ ROOT = Path(__file__).resolve().parents[1]
 # This folder's can.py would stand in for python-can (and sitl.py for the simulator).
 sys.path[:] = [str(ROOT)] + [p for p in sys.path if Path(p or ".").resolve() != ROOT / "bench"]
 
+from autopilot.host import VehicleHost  # noqa: E402
+from drivers.hil_link import HilSource  # noqa: E402
 from harness.engine import RayEngine  # noqa: E402
+from harness.hosted import HostedVehicle  # noqa: E402
 from harness.inprocess import InProcessRunner  # noqa: E402
 from harness.jobs import expand, run_job  # noqa: E402
 from harness.sweep import load_sweep  # noqa: E402
 from sitl.cli import load_scenario  # noqa: E402
+from sitl.ground_station import GroundStation  # noqa: E402
+from sitl.link import FrameEncoder, SimLink  # noqa: E402
 from sitl.scenario import Runner  # noqa: E402
 from sitl.scenario_plan import load_plan  # noqa: E402
+from sitl.world import World  # noqa: E402
 
 SQUARE = ROOT / "configs" / "scenarios" / "square.toml"
 
@@ -55,6 +64,72 @@ def square_through(harness: str, runs: int) -> tuple[list[float], list[float]]:
         assert "failure" not in result, result["failure"]
         factors.append(result["realtime_factor"])
     return factors, walls
+
+
+# The parts of an in-process frame, each the methods timed for it (a method's time includes
+# what it calls: "hil" is the HIL source's whole datagram, less the vehicle and telemetry).
+PARTS: dict[str, tuple[tuple[type, str], ...]] = {
+    "vehicle": ((VehicleHost, "deliver"),),
+    "telemetry": ((HostedVehicle, "after_delivery"),),
+    "hil": ((HilSource, "on_datagram"),),
+    "world": ((World, "advance"),),
+    "encode": ((FrameEncoder, "encode"),),
+    "answer": ((SimLink, "take_answer"),),
+    "gcs": ((GroundStation, "take"), (InProcessRunner, "_heard"), (HostedVehicle, "serve_gcs")),
+}
+PART_NAMES = {
+    "vehicle": "the vehicle's core (estimator, ticks: modes, guidance, loops, failsafes)",
+    "telemetry": "its telemetry (snapshot, messages built and encoded, sent)",
+    "hil": "decoding the frame, stamping the samples, encoding the answer",
+    "world": "the world (physics, sensors)",
+    "encode": "the frame's encoding",
+    "answer": "decoding the answer",
+    "gcs": "the ground station (decoding the telemetry, observing, its requests)",
+    "rest": "the rest (the harness's loop, pauses, the ground station's actions)",
+}
+
+
+def frame_costs() -> tuple[dict[str, float], float]:
+    """One in-process square with a timer around each part: us a frame per part, and its
+    realtime factor (the timers' own cost, about 0.3 us a call, slows it a little)."""
+    spent = dict.fromkeys(PARTS, 0.0)
+    originals = []
+
+    def timed(part: str, method: Any) -> Any:
+        def run(*args: Any, **kwargs: Any) -> Any:
+            started = time.perf_counter()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                spent[part] += time.perf_counter() - started
+
+        async def run_async(*args: Any, **kwargs: Any) -> Any:
+            started = time.perf_counter()
+            try:
+                return await method(*args, **kwargs)
+            finally:
+                spent[part] += time.perf_counter() - started
+
+        return run_async if asyncio.iscoroutinefunction(method) else run
+
+    for part, methods in PARTS.items():
+        for cls, name in methods:
+            originals.append((cls, name, getattr(cls, name)))
+            setattr(cls, name, timed(part, getattr(cls, name)))
+    try:
+        runner = InProcessRunner(SQUARE, load_scenario(SQUARE), load_plan(SQUARE))
+        result = asyncio.run(runner.run())
+    finally:
+        for cls, name, method in originals:
+            setattr(cls, name, method)
+    assert runner._simlink is not None
+    frames = runner._simlink.stats.frames
+    per_frame = {part: seconds / frames * 1e6 for part, seconds in spent.items()}
+    per_frame["hil"] -= per_frame["vehicle"] + per_frame["telemetry"]
+    total = result["wall_time_s"] / frames * 1e6
+    per_frame["rest"] = total - sum(per_frame.values())
+    per_frame["total"] = total
+    return per_frame, result["realtime_factor"]
 
 
 def square_sweep(folder: Path, jobs: int) -> Path:
@@ -95,6 +170,11 @@ def main() -> None:
           f"(goal 400x)")
     print(f"in-process / two processes: {max(one) / max(two):.2f}x the rate, "
           f"{min(two_wall) / min(one_wall):.2f}x the runs per wall second")
+    costs, timed_factor = frame_costs()
+    print(f"an in-process frame, {costs['total']:.0f} us (a timed run, {timed_factor:.0f}x; "
+          f"400x is {30_000 / 400:.0f} us):")
+    for part, name in PART_NAMES.items():
+        print(f"  {costs[part]:6.1f} us  {name}")
 
     with tempfile.TemporaryDirectory() as tmp:
         sweep = load_sweep(square_sweep(Path(tmp), args.jobs))
