@@ -160,6 +160,8 @@ class SimLink:
         self._last_answer = 0.0
         self._resume = asyncio.Event()
         self._pauses = sorted(round(t * 1e6) for t in options.pause_at_s)
+        duration = options.duration_s  # asked before every frame: worked out once
+        self._end_usec = None if duration is None else round(duration * 1e6)
         self.pauses_done = 0
 
     def stop(self) -> None:
@@ -213,10 +215,9 @@ class SimLink:
 
     def done(self) -> bool:
         """Whether the run is over: stopped, or the world at `duration_s`."""
-        duration = self.options.duration_s
         if self._stop.is_set():
             return True
-        return duration is not None and self.world.time_usec >= round(duration * 1e6)
+        return self._end_usec is not None and self.world.time_usec >= self._end_usec
 
     def step_frame(self) -> tuple[bytes, int]:
         """Step the world one frame under the latest command: the frame's datagram and the
