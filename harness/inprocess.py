@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import operator
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -260,11 +261,10 @@ class InProcessRunner(Runner):
         states = self.truth_states
         if not states:
             return None
-        columns = {
-            f.name: np.array([getattr(s, f.name) for s in states], dtype=float)
-            for f in dataclasses.fields(Truth)
-        }
-        return Truth(**columns)
+        names = [f.name for f in dataclasses.fields(Truth)]
+        # One row of the truth's fields per state, then a column per field (contiguous).
+        columns = np.array(list(map(operator.attrgetter(*names), states)), dtype=float).T.copy()
+        return Truth(**dict(zip(names, columns, strict=True)))
 
     def _keep(self, truth: Truth | None) -> str | None:
         """The truth CSV in the kept folder, as `python -m sitl --truth` writes it."""
