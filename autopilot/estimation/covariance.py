@@ -93,8 +93,12 @@ def fuse_scalar(P: np.ndarray, j: int, r: float, v: np.ndarray) -> float:
 
 
 def warm() -> None:
-    """Compile both functions into numba's cache (autopilot/estimation/__pycache__), or load
-    them from it: `make warm` runs it, so no autopilot pays the compilation (about 1.5 s)."""
+    """Compile both functions now, or load them from numba's cache (in
+    autopilot/estimation/__pycache__; compiling takes about 1.5 s, loading 0.5-1 s).
+
+    numba does it at a function's first call, which would be the first GPS fix: a live
+    autopilot would stall for that long in flight, its IMU failsafe tripping. So the
+    filter calls this when it is made, before any sample; `make warm` fills the cache."""
     p, v = np.eye(DIM_X), np.empty(DIM_X)
     propagate(p, np.empty_like(p), np.zeros_like(p), 0.03, 0.0, 0.0, 0.03, 0.0)
     fuse_scalar(p, YAW, 0.01, v)

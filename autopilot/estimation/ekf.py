@@ -132,6 +132,7 @@ class NavFilter:
         if not np.shares_memory(self._p, self.P):
             raise RuntimeError("P must be one C-contiguous array for the in-place updates")
         self._v = np.empty(DIM_X)  # scratch for P H^T / sqrt(S) of a scalar update
+        covariance.warm()  # compiled or loaded now, not at the first fix (see there)
 
     # --- views -------------------------------------------------------------------------------
 
