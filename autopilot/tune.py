@@ -30,6 +30,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from autopilot.signing import read_key_file
 from autopilot.tune_live.plan import (
     HOLD_S,
     HOLDS,
@@ -52,7 +53,7 @@ PROG = "python -m autopilot.tune"
 LIVE_ONLY = (
     "yes", "accept", "source_system", "tlog", "speed_steps", "zigzag_speeds", "holds",
     "hold_s", "step_deg", "speed_step_s", "straight_s", "connect_timeout", "link_timeout",
-    "arm_timeout",
+    "arm_timeout", "signing_key",
 )  # fmt: skip
 
 
@@ -133,6 +134,12 @@ def build_parser() -> ArgumentParser:
         metavar="N",
         help="this ground station's system id (default: the vehicle's SYSID_MYGCS, read at "
         "connect; 255 until then), the one whose heartbeats keep its failsafe quiet",
+    )
+    live.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="the boat's MAVLink signing key (64 hex digits, as the autopilot's --signing-key): "
+        "sign every packet, for a link that requires signing",
     )
     live.add_argument(
         "--tlog",
@@ -298,6 +305,12 @@ def live(args: argparse.Namespace) -> int:
         )
     except PlanError as exc:
         fail(PROG, str(exc))
+    key = None
+    if args.signing_key is not None:
+        try:
+            key = read_key_file(args.signing_key)
+        except JetpilotError as exc:
+            fail(PROG, str(exc))
     tlog = Path(args.tlog or f"logs/tune-{time.strftime('%Y%m%d-%H%M%S')}.tlog")
     if tlog.exists():
         fail(PROG, f"--tlog {tlog}: exists already (a session never writes over another)")
@@ -312,6 +325,7 @@ def live(args: argparse.Namespace) -> int:
         connect_timeout_s=args.connect_timeout,
         link_timeout_s=args.link_timeout,
         arm_timeout_s=args.arm_timeout,
+        signing_key=key,
     )
 
     def analysed(log: Path) -> tuple[LogData, Proposal]:

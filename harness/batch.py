@@ -155,6 +155,8 @@ def _batch_info(sweep: Sweep, path: str, harness: str, jobs: int) -> dict[str, o
         "description": sweep.description,
         "metric": sweep.metric,
         "higher_is_better": sweep.higher_is_better,
+        "report_metrics": list(sweep.report_metrics),
+        "boat": str(sweep.boat) if sweep.boat is not None else None,
         "parameters": sweep.parameters,
         "conditions": sweep.conditions,
         "grid": list(sweep.grid),

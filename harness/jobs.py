@@ -8,7 +8,8 @@ always gives the same metrics, so its id (a hash of the scenario file's bytes,
 the seed and the values) is what `--resume` looks for among the rows done.
 
 A job's row is its inputs, every key of the scenario JSON (lists and tables as
-JSON text), its wall time, its status ("ok", or the failure's one-line reason),
+JSON text), the largest heading step's overshoot and settling as numbers
+(`heading_overshoot_pct`, `heading_settle_s`: a guided scenario's), its wall time, its status ("ok", or the failure's one-line reason),
 the host it ran on, how many attempts it took and the harness.
 """
 
@@ -60,7 +61,7 @@ def expand(sweep: Sweep) -> list[Job]:
     jobs = []
     for name, path in sweep.scenarios:
         text = path.read_text(encoding="utf-8")
-        boat = load_scenario(path).boat
+        boat = sweep.boat or load_scenario(path).boat  # the sweep's boat before the scenario's
         boat_text = boat.read_text(encoding="utf-8") if boat is not None else None
         digest = hashlib.sha256((text + "\0" + (boat_text or "")).encode()).hexdigest()
         base_seed = tomllib.loads(text).get("seed", 0)
@@ -140,6 +141,7 @@ def row(
         if key in FILE_KEYS or key == "failure":
             continue
         out[key] = json.dumps(value) if isinstance(value, dict | list) else value
+    out |= heading_step_figures(result.get("heading_steps"))
     out["run_wall_time_s"] = result.get("wall_time_s")
     out["wall_time_s"] = round(wall_s, 3)
     out["status"] = status.splitlines()[0] if status else OK
@@ -147,6 +149,20 @@ def row(
     out["attempts"] = attempt
     out["harness"] = harness
     return out
+
+
+def heading_step_figures(steps: Any) -> dict[str, float | None]:
+    """The largest heading step's overshoot [%] and settling [s] as numbers a sweep can rank
+    by (a guided scenario's JSON has them per step, inside a list); None without one."""
+    sized = [s for s in steps or () if isinstance(s, dict) and s.get("step_deg")]
+    if not sized:
+        return {}
+    largest = max(sized, key=lambda s: abs(s["step_deg"]))
+    overshoot = largest.get("overshoot")
+    return {
+        "heading_overshoot_pct": None if overshoot is None else round(100.0 * overshoot, 2),
+        "heading_settle_s": largest.get("settle_s"),
+    }
 
 
 def failed_row(job: Job, reason: str, harness: str, attempt: int) -> dict[str, Any]:

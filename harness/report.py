@@ -2,7 +2,8 @@
 
 Per parameter set (the values of the swept autopilot parameters; one set, the
 defaults, when none is swept) the ranking metric over every seed and sea state
-it met: the mean, the 95th percentile, the worst, and the completion rate (the
+it met: the mean, the 95th percentile, the worst (and the same of the sweep's
+`report_metrics`, each over the jobs that have it), and the completion rate (the
 share of its jobs that ran and completed their mission; guided-only scenarios
 count a run that ended well). The best set is the best mean among the sets with
 the highest completion rate, with a 95 % confidence interval of that mean
@@ -107,11 +108,16 @@ class Summary:
                 "worst": float(getattr(values, worst)()) if len(values) else math.nan,
                 "ci95": _ci95(values.to_numpy()),
             }
-            for extra in (PARETO_X, PARETO_Y):
+            reported = self.batch.get("report_metrics", [])
+            for extra in dict.fromkeys((*reported, PARETO_X, PARETO_Y)):
                 if extra != metric and extra in self.ok:
                     column = pd.to_numeric(self.ok.loc[self.ok.index.intersection(group.index),
-                                                       extra], errors="coerce")  # fmt: skip
-                    entry[f"{extra} mean"] = float(column.mean())
+                                                       extra], errors="coerce").dropna()  # fmt: skip
+                    entry[f"{extra} mean"] = float(column.mean()) if len(column) else math.nan
+                    if extra in reported:  # the sweep's report_metrics: their spread too
+                        has = len(column) > 0
+                        entry[f"{extra} p95"] = float(np.percentile(column, 95)) if has else math.nan
+                        entry[f"{extra} max"] = float(column.max()) if has else math.nan
             rows.append(entry)
         sets = pd.DataFrame(rows)
         sign = -1.0 if self.higher else 1.0
@@ -133,7 +139,8 @@ class Summary:
             *([batch["description"], ""] if batch.get("description") else []),
             f"- jobs: {len(frame)} of {batch['jobs']} in the sweep; {len(frame) - len(failed)} "
             f"ok, {len(failed)} failed",
-            f"- scenarios: {', '.join(batch['scenarios'])}; harness: {batch['harness']}",
+            f"- scenarios: {', '.join(batch['scenarios'])}; harness: {batch['harness']}"
+            + (f"; boat: {Path(batch['boat']).name}" if batch.get("boat") else ""),
             f"- swept parameters: {', '.join(self.parameters) or 'none (the defaults)'}; "
             f"conditions: {', '.join(self.conditions) or 'none'}",
             f"- ranked by `{self.metric}` ({direction})",
@@ -151,7 +158,7 @@ class Summary:
 
     def _sets_table(self) -> list[str]:
         sets = self.sets
-        extras = [c for c in sets.columns if c.endswith(" mean")]
+        extras = [c for c in sets.columns if c.endswith((" mean", " p95", " max"))]
         head = [*self.parameters, "jobs", "completion", f"{self.metric} mean", "p95", "worst",
                 *extras]  # fmt: skip
         lines = ["## Parameter sets (best first)", "", "| " + " | ".join(head) + " |",

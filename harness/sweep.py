@@ -5,9 +5,16 @@ scenarios = ["configs/scenarios/square.toml"]   # relative to the sweep file or 
 seeds = 2                   # each job also runs with seed + 1, + 2, ... (or a list: [7, 11])
 metric = "cross_track_rms_m"    # a key of the scenario JSON; lower is better
 higher_is_better = false    # optional: true for a metric to maximise
+report_metrics = ["energy_wh"]  # optional: more numbers the report sums up per set
 timeout_s = 300.0           # optional: a job's wall-clock budget (default 300)
 harness = "inprocess"       # optional: "inprocess" (default) or "processes"
-[grid]                      # every combination
+boat = "configs/boats/light.toml"   # optional: the boat every scenario flies (relative to
+                            # the sweep file, the repository or configs/)
+[[sets]]                    # optional: parameter sets as given, not combined (the defaults)
+HDG_KP = 3.0
+[[sets]]                    # (a tuned set: the same names in every set)
+HDG_KP = 1.2
+[grid]                      # every combination, with each set
 HDG_KP = [2.0, 3.0]
 [random]                    # sampled on top of the grid: every grid point meets every sample
 samples = 8
@@ -20,8 +27,9 @@ current_towards_deg = { min = 0.0, max = 360.0 }
 What may vary is listed in harness/knobs.py. Every name is checked here, once,
 with one line for what is wrong (`ConfigError`): an unknown key or name, a value
 out of its range, a range whose ends are the wrong way round, a name both in the
-grid and sampled. The jobs are then the product scenarios x grid x samples x
-seeds, each named by a hash of what it runs (harness/jobs.py).
+grid and sampled, a set that names other names than the first, a boat config
+that is missing or does not load. The jobs are then the product scenarios x sets
+x grid x samples x seeds, each named by a hash of what it runs (harness/jobs.py).
 """
 
 from __future__ import annotations
@@ -40,12 +48,13 @@ from drivers.tomlconfig import ConfigError, read_toml
 from harness.knobs import Knob, knob, known_names
 from harness.run import HARNESSES
 from sitl.cli import load_scenario
+from sitl.config import load_boat_config
 from sitl.scenario_plan import load_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 TOP_LEVEL_KEYS = {
     "scenarios", "seeds", "metric", "higher_is_better", "timeout_s", "harness", "grid",
-    "random", "description",
+    "random", "description", "boat", "sets", "report_metrics",
 }  # fmt: skip
 RANDOM_SETTINGS = {"samples", "method", "seed"}
 METHODS = ("random", "latin_hypercube")
@@ -58,6 +67,7 @@ RANKABLE = (
     "energy_wh", "waypoints_reached", "sim_time_s", "loiter_max_distance_m",
     "loiter_rms_distance_m", "cross_track_est_rms_m", "cross_track_est_max_m",
     "loiter_charge_mah", "loiter_bucket_reversals_per_min", "armable_at_s",
+    "heading_overshoot_pct", "heading_settle_s",  # the row's, from the JSON's heading_steps
 )  # fmt: skip
 
 
@@ -77,6 +87,10 @@ class Sweep:
     sample_seed: int = 0
     knobs: dict[str, Knob] = field(default_factory=dict)
     description: str = ""
+    boat: Path | None = None  # the boat every scenario flies, instead of its own
+    sets: tuple[dict[str, float | int], ...] = ()  # parameter sets as given
+    report_metrics: tuple[str, ...] = ()  # summed up per set beside the metric, not ranked
+
 
     @property
     def parameters(self) -> list[str]:
@@ -89,9 +103,11 @@ class Sweep:
         return [name for name in self.knobs if not self.knobs[name].is_parameter]
 
     def grid_points(self) -> list[dict[str, float | int]]:
+        """Every set (or none) with every combination of the grid's values."""
         names = list(self.grid)
-        return [dict(zip(names, combo, strict=True))
-                for combo in itertools.product(*(self.grid[n] for n in names))]  # fmt: skip
+        combos = [dict(zip(names, combo, strict=True))
+                  for combo in itertools.product(*(self.grid[n] for n in names))]  # fmt: skip
+        return [{**given, **combo} for given in self.sets or ({},) for combo in combos]
 
     def sample_points(self) -> list[dict[str, float | int]]:
         """The random samples, drawn once: the same sea states for every grid point."""
@@ -141,16 +157,79 @@ def load_sweep(path: str | Path) -> Sweep:
     description = data.get("description", "")
     if not isinstance(description, str):
         raise fail("description: must be a string")
+    report_metrics = data.get("report_metrics", [])
+    if not isinstance(report_metrics, list) or not all(m in RANKABLE for m in report_metrics):
+        raise fail(f"report_metrics: must be a list of the scenario JSON's numbers (of "
+                   f"{', '.join(RANKABLE)}), got {report_metrics!r}")  # fmt: skip
+    boat = _boat(data.get("boat"), path, fail)
     knobs: dict[str, Knob] = {}
+    sets = _sets(data.get("sets", []), knobs, fail)
     grid = _grid(data.get("grid", {}), knobs, fail)
     random, samples, method, sample_seed = _random(data.get("random", {}), knobs, grid, fail)
     sweep = Sweep(path, scenarios, seeds, metric, higher, float(timeout), harness, grid, random,
-                  samples, method, sample_seed, knobs, description)  # fmt: skip
+                  samples, method, sample_seed, knobs, description, boat, sets,
+                  tuple(dict.fromkeys(m for m in report_metrics if m != metric)))  # fmt: skip
     count = len(scenarios) * len(sweep.grid_points()) * max(1, samples if random else 1)
     count *= seeds if isinstance(seeds, int) else len(seeds)
     if count > MAX_JOBS:
         raise fail(f"{count} jobs: more than {MAX_JOBS}; split the sweep")
     return sweep
+
+
+def _find(name: str, path: Path) -> Path | None:
+    """A file the sweep names: relative to the sweep file, the repository or configs/."""
+    if Path(name).is_absolute():
+        return Path(name) if Path(name).is_file() else None
+    candidates = [path.parent / name, ROOT / name]
+    # An installed copy's configs/ is drivers/configs/ (a shipped sweep's scenarios).
+    shipped = default_config(name.removeprefix("configs/"))
+    if shipped is not None:
+        candidates.append(shipped)
+    return next((c for c in candidates if c.is_file()), None)
+
+
+def _boat(value: Any, path: Path, fail: Any) -> Path | None:
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value:
+        raise fail(f"boat: must be a boat config file, e.g. \"configs/boats/light.toml\", "
+                   f"got {value!r}")  # fmt: skip
+    found = _find(value, path)
+    if found is None:
+        raise fail(f"boat: {value}: no such file (relative to the sweep file, the "
+                   "repository or configs/)")  # fmt: skip
+    try:
+        load_boat_config(found)
+    except ConfigError as exc:
+        raise fail(f"boat: {exc}") from None
+    return found.resolve()
+
+
+def _sets(value: Any, knobs: dict[str, Knob], fail: Any) -> tuple[dict[str, float | int], ...]:
+    """[[sets]]: parameter sets as given, each naming the same parameters."""
+    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+        raise fail("sets: must be tables of NAME = value ([[sets]])")
+    out: list[dict[str, float | int]] = []
+    for index, given in enumerate(value):
+        if not given:
+            raise fail(f"sets[{index}]: names no parameter")
+        if out and set(given) != set(out[0]):
+            raise fail(f"sets[{index}]: names {', '.join(sorted(given))}, not the first "
+                       f"set's {', '.join(sorted(out[0]))}")  # fmt: skip
+        values = {}
+        for name, v in given.items():
+            k = _knob(name, f"sets[{index}]", fail)
+            if not k.is_parameter:
+                raise fail(f"sets[{index}].{name}: only autopilot parameters form a set")
+            reason = k.check(v)
+            if reason is not None:
+                raise fail(f"sets[{index}].{name}: {reason}")
+            knobs[name] = k
+            values[name] = k.value(v)
+        if values in out:
+            raise fail(f"sets[{index}]: the same set as sets[{out.index(values)}]")
+        out.append(values)
+    return tuple(out)
 
 
 def _scenarios(value: Any, path: Path, fail: Any) -> tuple[tuple[str, Path], ...]:
@@ -161,13 +240,7 @@ def _scenarios(value: Any, path: Path, fail: Any) -> tuple[tuple[str, Path], ...
                    "[\"configs/scenarios/square.toml\"]")  # fmt: skip
     out = []
     for name in value:
-        candidates = [path.parent / name, ROOT / name] if not Path(name).is_absolute() else [
-            Path(name)]
-        # An installed copy's configs/ is drivers/configs/ (a shipped sweep's scenarios).
-        shipped = default_config(name.removeprefix("configs/"))
-        if shipped is not None and not Path(name).is_absolute():
-            candidates.append(shipped)
-        found = next((c for c in candidates if c.is_file()), None)
+        found = _find(name, path)
         if found is None:
             raise fail(f"scenarios: {name}: no such file (relative to the sweep file or "
                        "the repository)")  # fmt: skip
@@ -200,6 +273,8 @@ def _grid(table: Any, knobs: dict[str, Knob], fail: Any) -> dict[str, tuple[floa
     grid = {}
     for name, values in _flatten(table, lambda v: isinstance(v, dict)):
         k = _knob(name, "grid", fail)
+        if name in knobs:
+            raise fail(f"grid.{name}: already in [[sets]]; sweep a name one way")
         if not isinstance(values, list) or not values:
             raise fail(f"grid.{name}: must be a non-empty list of values, got {values!r}")
         for v in values:
@@ -232,8 +307,9 @@ def _random(
         if name in RANDOM_SETTINGS:
             continue
         k = _knob(name, "random", fail)
-        if name in grid:
-            raise fail(f"random.{name}: already in [grid]; sweep a name one way")
+        if name in knobs:
+            where = "[grid]" if name in grid else "[[sets]]"
+            raise fail(f"random.{name}: already in {where}; sweep a name one way")
         if not isinstance(spec, dict) or set(spec) != {"min", "max"}:
             raise fail(f"random.{name}: must be {{ min = .., max = .. }}, got {spec!r}")
         lo, hi = spec["min"], spec["max"]

@@ -68,6 +68,8 @@ from autopilot.tuning.report import PARAM_ORDER
 from autopilot.tuning.step_check import FlownStep, StepComparison, compare_steps
 from drivers.errors import JetpilotError
 from drivers.links import Link, LinkError, open_link
+from drivers.mavlink import Signing
+from drivers.mavlink.signing import unix_to_timestamp
 
 EXIT_DONE, EXIT_REFUSED, EXIT_USAGE, EXIT_STOPPED = 0, 1, 2, 3
 # What the design reads besides the gains (autopilot.tuning.proposal.TuneSettings).
@@ -101,6 +103,7 @@ class LiveOptions:
     connect_timeout_s: float = 10.0
     link_timeout_s: float = 3.0
     arm_timeout_s: float = 60.0
+    signing_key: bytes | None = None  # the boat's MAVLink signing key: sign every packet
 
 
 Analyse = Callable[[Path], tuple[LogData, Proposal]]
@@ -391,6 +394,11 @@ async def _session(
         options.source_system or DEFAULT_GCS_SYSID,
         writer.link("gcs", options.url, lambda: (station.encoder.sysid, GCS_COMPID)),
         note=lambda line: say(line, options),
+        signing=(
+            Signing(options.signing_key, unix_to_timestamp(time.time()))
+            if options.signing_key is not None
+            else None
+        ),
     )
     abort = Abort(wake=station.wake)
     tune = LiveTune(station, options, abort)

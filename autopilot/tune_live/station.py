@@ -6,7 +6,9 @@ one's heartbeats keep the vehicle's ground-station failsafe quiet, and with
 SYSID_ENFORCE only its commands are taken (autopilot/gcs/server.py, as
 ArduPilot). It reads the link, keeps what it learns of the vehicle (the first
 autopilot heartbeat on the link names it: mode, armed, its clock from
-time_boot_ms) and writes every packet in and out to the session's tlog.
+time_boot_ms) and writes every packet in and out to the session's tlog. With
+the boat's signing key (`--signing-key`) it signs what it sends and checks the
+signatures of what it hears.
 
 Everything from the link is hostile: each message it uses is checked in
 `_take`, one place per message (a name that does not decode, a NaN parameter
@@ -29,7 +31,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from autopilot.tlog import LinkLog
 from drivers.errors import JetpilotError
 from drivers.links import Link
-from drivers.mavlink import Encoder, MAVLinkMessage, Parser, real32_decimal, to_message
+from drivers.mavlink import Encoder, MAVLinkMessage, Parser, Signing, real32_decimal, to_message
 
 GCS_COMPID = mav.MAV_COMP_ID_MISSIONPLANNER  # 190, as MAVProxy and the scenario runner
 AUTOPILOT_COMPID = 1
@@ -68,9 +70,16 @@ class Station:
         sysid: int,
         log: LinkLog | None = None,
         note: Callable[[str], None] = lambda line: None,
+        signing: Signing | None = None,
     ) -> None:
         self.link = link
         self.encoder = Encoder(sysid, GCS_COMPID)
+        # With the boat's key every packet is signed (its timestamp follows the wall clock,
+        # so the vehicle, which takes a new stream up to a minute behind its own, takes it);
+        # the vehicle's signed packets are checked, its unsigned ones taken (it signs only on
+        # the links it requires signing on, as ArduPilot).
+        self.signing = signing
+        self.encoder.sign_with(signing)
         self.parsers: dict[object, Parser] = {}  # one per peer: a stream's tail is its own
         self.log = log
         self.note = note  # a line for the user, once per kind of bad input
@@ -93,7 +102,7 @@ class Station:
             data, peer = got
             parser = self.parsers.get(peer)
             if parser is None:
-                parser = self.parsers[peer] = Parser(stream=self.link.stream)
+                parser = self.parsers[peer] = Parser(stream=self.link.stream, signing=self.signing)
             for raw in parser.feed_raw(data):
                 if self.log is not None:
                     self.log.write(raw.buf)
@@ -113,6 +122,8 @@ class Station:
     # --- sending and waiting ----------------------------------------------------------------
 
     def send(self, msg: MAVLinkMessage) -> None:
+        if self.signing is not None:
+            self.signing.advance_to_unix(time.time())
         packet = self.encoder.encode(msg)
         if self.log is not None:
             self.log.write(packet)

@@ -82,7 +82,7 @@ TI_FACTORS = {
     (FORM_POSITIONAL, False): (0.5, 1.0, 2.0, 4.0),
     (FORM_VELOCITY, False): (0.5, 1.0, 2.0, 4.0),
 }
-TD_FACTORS = (0.25, 0.5, 1.0)  # the heading's derivative time as multiples of T
+TD_FACTORS = (0.25, 0.5, 1.0, 2.0)  # the heading's derivative time as multiples of T
 TAU_C_GRID_POINTS = 20
 TAU_C_MAX_S = 30.0
 SETTLING_BAND = 0.02
@@ -120,6 +120,9 @@ class Targets:
     reference_slew: float = math.inf  # [1/s]; inf: a plain step
     gain_max: tuple[float, float, float] = (math.inf, math.inf, math.inf)  # the params' ranges
     gentlest: bool = False  # choose the gentlest gains that settle in time, not the fastest
+    sensitivity_peak_max: float = math.inf  # Ms: the peak of |1 / (1 + L)| on the unit circle
+    load_step: float = 0.0  # a step at the plant's input, in the output's units (0: none)
+    load_error_max: float = math.inf  # the largest error it may cause, in the plant's units
 
     def gain_violations(self, gains: Gains) -> list[str]:
         return [
@@ -146,6 +149,8 @@ class Prediction:
     gain_margin_db: float
     phase_margin_deg: float
     output_peak: float  # for the (ramped) reference step of the targets
+    load_error_peak: float  # the largest error after the targets' load step (0 without one)
+    sensitivity_peak: float  # Ms (NaN: not computed, with the margins)
     output_rate_peak: float
     t_s: np.ndarray  # the unit step response
     y: np.ndarray
@@ -173,6 +178,11 @@ class Prediction:
             out.append(
                 f"{self.label}: gain margin {self.gain_margin_db:.1f} dB < "
                 f"{targets.gain_margin_db_min:g}"
+            )
+        if self.sensitivity_peak > targets.sensitivity_peak_max:
+            out.append(
+                f"{self.label}: sensitivity peak Ms {self.sensitivity_peak:.2f} > "
+                f"{targets.sensitivity_peak_max:g}"
             )
         if self.output_peak > targets.output_limit * (1.0 + 1e-9):
             out.append(
@@ -280,19 +290,37 @@ def closed_loop(
     return to_y, to_m, loop
 
 
-def _margins(loop: control.TransferFunction) -> tuple[float, float]:
-    """Gain margin [dB] (the smallest factor up or down that destabilises) and phase margin."""
+def load_response(
+    gains: Gains, plant_z: control.TransferFunction, ts: float
+) -> control.TransferFunction:
+    """d -> y for a disturbance d added to the controller's output (a load: the wind's
+    yaw moment in nozzle units), G / (1 + C G), the same in either form."""
+    num_g, den_g = (np.atleast_1d(np.squeeze(x)) for x in control.tfdata(plant_z))
+    num_c = _pid_polynomial(gains, ts)
+    den_c = np.array([1.0, -1.0, 0.0])
+    if gains.ki == 0.0:
+        num_c = np.array([gains.kp + gains.kd / ts, -gains.kd / ts])
+        den_c = np.array([1.0, 0.0])
+    char = np.polyadd(np.polymul(den_c, den_g), np.polymul(num_c, num_g))
+    return control.tf(np.polymul(den_c, num_g), char, ts)
+
+
+def _margins(loop: control.TransferFunction) -> tuple[float, float, float]:
+    """Gain margin [dB] (the smallest factor up or down that destabilises), phase margin
+    [deg] and the sensitivity peak Ms, the inverse of the stability margin: L's nearest
+    distance to -1 on the unit circle."""
     with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
         # A loop of high order (the dead time's samples) makes python-control check its
         # polynomial answer on a frequency grid, and say so each time; the loop's poles
         # at z = 1 make its evaluation there divide by zero, which it handles.
         warnings.simplefilter("ignore", UserWarning)
-        gm, pm, *_ = control.stability_margins(loop)
+        gm, pm, sm, *_ = control.stability_margins(loop)
     gm_db = 20.0 * math.log10(gm) if gm > 0 and math.isfinite(gm) else math.inf
     if not math.isfinite(pm):
         pm = math.inf
+    ms = 1.0 / sm if sm > 0 and math.isfinite(sm) else math.inf
     # A gain margin below 1 is how far the gain may fall: as robust as its inverse rising.
-    return abs(gm_db), float(pm)
+    return abs(gm_db), float(pm), float(ms)
 
 
 def response(system: control.TransferFunction, u: np.ndarray) -> np.ndarray:
@@ -351,8 +379,13 @@ def predict(
         y_ref, m_ref = response(to_y, reference), response(to_m, reference)
     else:
         y_ref, m_ref = y, m
+    load_error = 0.0
+    if targets.load_step:
+        load = targets.load_step * response(load_response(gains, plant_z, ts), step)
+        load_error = float(np.max(np.abs(load))) if stable else math.inf
     overshoot = settling = rise = peak = peak_time = math.inf
     gm_db = pm = -math.inf
+    ms = math.inf
     # step_info needs a response that settles inside the window; anything else is unsettled.
     if stable and np.all(np.isfinite(y_ref)) and abs(y_ref[-1] - 1.0) < SETTLING_BAND:
         info = control.step_info(y_ref, t, SettlingTimeThreshold=SETTLING_BAND)
@@ -362,7 +395,7 @@ def predict(
             float(info["Peak"]),
             float(info["PeakTime"]),
         )
-        gm_db = pm = math.nan
+        gm_db = pm = ms = math.nan
     output = targets.reference_step * m_ref
     prediction = Prediction(
         label=plant.label,
@@ -376,14 +409,18 @@ def predict(
         gain_margin_db=gm_db,
         phase_margin_deg=pm,
         output_peak=float(np.max(np.abs(output))),
+        load_error_peak=load_error,
+        sensitivity_peak=ms,
         output_rate_peak=_windowed_rate(output, ts),
         t_s=t,
         y=y,
         m=m,
     )
     if margins and math.isnan(prediction.gain_margin_db):
-        gm_db, pm = _margins(loop)
-        prediction = dataclasses.replace(prediction, gain_margin_db=gm_db, phase_margin_deg=pm)
+        gm_db, pm, ms = _margins(loop)
+        prediction = dataclasses.replace(
+            prediction, gain_margin_db=gm_db, phase_margin_deg=pm, sensitivity_peak=ms
+        )
     return prediction
 
 
@@ -486,7 +523,9 @@ def design_loop(
             # On the other plants (for their overshoot) only when it may still come near
             # the fastest on the design plant.
             for plant_checks in checks[1:]:
-                if c.problems or c.score > fastest * (1.0 + NEAR_OPTIMAL) + ts:
+                # (Not with a load target: a stiffer, slower candidate may be the one chosen.)
+                slow = c.score > fastest * (1.0 + NEAR_OPTIMAL) + ts and not targets.load_step
+                if c.problems or slow:
                     break
                 run_steps(c, plant_checks)
             if len(c.runs) < len(plants) and not c.problems:
@@ -496,11 +535,21 @@ def design_loop(
             fastest = min(fastest, c.score)
         elif fallback is None or len(c.problems) < len(fallback.problems):
             fallback = c
-    if targets.gentlest:
-        chosen = _gentlest(passing, lambda c: evaluate(c, margins=True), targets)
-    else:
-        chosen = _choose(passing, lambda c: evaluate(c, margins=True), ts)
     reasons: list[str] = []
+    stiff = [c for c in passing if _load_error(c) <= targets.load_error_max * (1.0 + 1e-9)]
+    if targets.gentlest:
+        chosen = _gentlest(stiff, lambda c: evaluate(c, margins=True), targets)
+    else:
+        chosen = _choose(stiff, lambda c: evaluate(c, margins=True), ts)
+    if chosen is None and passing and len(stiff) < len(passing):
+        # No admissible gains hold the load: the stiffest admissible ones, said as such.
+        chosen = _stiffest(passing, lambda c: evaluate(c, margins=True))
+        if chosen is not None:
+            reasons.append(
+                f"a load step of {targets.load_step:g} leaves an error of "
+                f"{_load_error(chosen):.3g} > {targets.load_error_max:.3g} at best: the other "
+                "targets allow no stiffer loop"
+            )
     if chosen is None:
         assert fallback is not None
         chosen = fallback
@@ -533,6 +582,22 @@ def design_loop(
         steps=tuple(chosen.runs[0]) if chosen.runs else (),
         other_steps=tuple(tuple(runs) for runs in chosen.runs[1:]),
     )
+
+
+def _load_error(c: _Candidate) -> float:
+    """The candidate's largest error after the load step, over the plants it was run on."""
+    return max((p.load_error_peak for p in c.predictions), default=math.inf)
+
+
+def _stiffest(
+    passing: list[_Candidate], with_margins: Callable[[_Candidate], None]
+) -> _Candidate | None:
+    """The admissible candidate with the smallest load error (then the gentlest)."""
+    for c in sorted(passing, key=lambda c: (round(_load_error(c), 6), -c.tau_c, c.gains.kp)):
+        with_margins(c)
+        if not c.problems:
+            return c
+    return None
 
 
 def _gentlest(

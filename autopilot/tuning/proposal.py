@@ -39,6 +39,19 @@ HEADING_REFERENCE_DEG = 5.0  # the small step (line-of-sight corrections are of 
 # model misses; 20 deg as the zig-zag, where the D term's kick saturates the nozzle.
 HEADING_STEPS = ((90.0, 5.0), (20.0, 10.0))
 HEADING_STEP_S = 15.0  # simulated for this long
+# Robustness of the heading loop on every identified plant (the design rule's step 2):
+# the sensitivity peak Ms bounds how much any disturbance or model error is amplified
+# (Ms 1.7 implies a gain margin of at least 7.3 dB and a phase margin of at least 34 deg
+# whatever the loop's shape), and a load step at the nozzle, a steady yaw moment worth
+# HEADING_LOAD_FRACTION of the nozzle's authority (the wind on the superstructure, a
+# current across the hull), may leave at most HEADING_LOAD_ERROR_DEG of heading error.
+# The load is in the nozzle's units because that is what any boat's jets can answer
+# with: a hull that turns four times faster per degree of nozzle turns four times
+# faster per newton-metre of wind too, and needs the same stiffness in nozzle per
+# radian; a design on the reference step alone leaves such a boat soft.
+HEADING_SENSITIVITY_PEAK = 1.7
+HEADING_LOAD_FRACTION = 0.1
+HEADING_LOAD_ERROR_DEG = 2.0
 SPEED_OVERSHOOT_PCT = 5.0
 # The speed loop runs under guidance's slower loops (station keeping's LOIT_KP, the
 # approach's WP_ACCEL), which ask it to be well damped and settled in a few seconds, no
@@ -86,6 +99,9 @@ class TuneSettings:
             reference_step=math.radians(HEADING_REFERENCE_DEG),
             reference_slew=math.radians(self.heading_setpoint_slew_degps),
             gain_max=_gain_max("HDG"),
+            sensitivity_peak_max=HEADING_SENSITIVITY_PEAK,
+            load_step=HEADING_LOAD_FRACTION * self.nozzle_max,
+            load_error_max=math.radians(HEADING_LOAD_ERROR_DEG),
         )
 
     def heading_steps(self, plant: Plant) -> tuple[HeadingStep, ...]:
