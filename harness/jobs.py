@@ -9,8 +9,9 @@ the seed and the values) is what `--resume` looks for among the rows done.
 
 A job's row is its inputs, every key of the scenario JSON (lists and tables as
 JSON text), the largest heading step's overshoot and settling as numbers
-(`heading_overshoot_pct`, `heading_settle_s`: a guided scenario's), its wall time, its status ("ok", or the failure's one-line reason),
-the host it ran on, how many attempts it took and the harness.
+(`heading_overshoot_pct`, `heading_settle_s`: a guided scenario's), its wall
+time, its status ("ok", or the failure's one-line reason), the host it ran on,
+how many attempts it took and the harness.
 """
 
 from __future__ import annotations

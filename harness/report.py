@@ -112,11 +112,13 @@ class Summary:
             for extra in dict.fromkeys((*reported, PARETO_X, PARETO_Y)):
                 if extra != metric and extra in self.ok:
                     column = pd.to_numeric(self.ok.loc[self.ok.index.intersection(group.index),
-                                                       extra], errors="coerce").dropna()  # fmt: skip
-                    entry[f"{extra} mean"] = float(column.mean()) if len(column) else math.nan
+                                                       extra], errors="coerce")  # fmt: skip
+                    column = column.dropna()
+                    has = len(column) > 0
+                    entry[f"{extra} mean"] = float(column.mean()) if has else math.nan
                     if extra in reported:  # the sweep's report_metrics: their spread too
-                        has = len(column) > 0
-                        entry[f"{extra} p95"] = float(np.percentile(column, 95)) if has else math.nan
+                        p95 = float(np.percentile(column, 95)) if has else math.nan
+                        entry[f"{extra} p95"] = p95
                         entry[f"{extra} max"] = float(column.max()) if has else math.nan
             rows.append(entry)
         sets = pd.DataFrame(rows)

@@ -33,6 +33,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from harness.batch import main
+from harness.jobs import expand, run_job
+from harness.sweep import load_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 TWO_LEGS = ROOT / "configs" / "scenarios" / "two_legs.toml"
@@ -222,6 +224,16 @@ def test_resume_after_a_kill_runs_only_the_missing_jobs_with_the_same_metrics(
          "random.wave_height_m.max: must be <= 2.0"),
         ("[random]\nsamples = 2\ngps.noise_m = { min = -1.0, max = 1.0 }\n",
          "random.gps.noise_m.min: must be >= 0.0"),
+        ('boat = "nowhere.toml"\n', "boat: nowhere.toml: no such file"),
+        ("boat = 3\n", "boat: must be a boat config file"),
+        ('boat = "bad_boat.toml"\n', "boat: hull.mass_kg: must be > 0.0"),
+        ("[[sets]]\nHDG_KP = 3.0\n[[sets]]\nHDG_KD = 0.3\n",
+         "sets[1]: names HDG_KD, not the first set's HDG_KP"),
+        ("[[sets]]\nwind_speed_mps = 3.0\n", "sets[0].wind_speed_mps: only autopilot parameters"),
+        ("[[sets]]\nHDG_KP = 99.0\n", "sets[0].HDG_KP: HDG_KP: 99 outside"),
+        ("[[sets]]\nHDG_KP = 2.0\n[[sets]]\nHDG_KP = 2.0\n", "sets[1]: the same set as sets[0]"),
+        ("[[sets]]\nHDG_KP = 2.0\n[grid]\nHDG_KP = [3.0]\n", "grid.HDG_KP: already in [[sets]]"),
+        ('report_metrics = ["nope"]\n', "report_metrics: must be a list"),
     ],
 )  # fmt: skip
 def test_a_bad_sweep_file_is_one_line_and_exit_code_2(
@@ -229,6 +241,7 @@ def test_a_bad_sweep_file_is_one_line_and_exit_code_2(
 ) -> None:
     path = tmp_path / "bad.toml"
     path.write_text(f'scenarios = ["{TWO_LEGS}"]\nmetric = "cross_track_rms_m"\n' + content)
+    (tmp_path / "bad_boat.toml").write_text("[hull]\nmass_kg = -1.0\n")
     with pytest.raises(SystemExit) as exit_info:
         main([str(path), "--out", str(tmp_path / "out")])
     assert exit_info.value.code == 2
@@ -245,6 +258,37 @@ def test_the_command_users_type_says_a_bad_sweep_in_one_line(tmp_path: Path) -> 
     lines = proc.stderr.read().strip().splitlines()
     assert proc.returncode == 2
     assert len(lines) == 1 and "nowhere.toml: no such file" in lines[0], lines
+
+
+def test_a_sweep_with_a_boat_flies_that_boat(tmp_path: Path) -> None:
+    """The heading step as a one-job sweep with the light boat, in one with the default
+    boat: the light boat overshoots its turn with the default gains (README, "Two more
+    boats": 12 % against 2.5 %), so its job's metrics are its own. Each set of [[sets]]
+    is a job of its own. Cost: three in-process heading steps, about 6 s."""
+    step = ROOT / "configs" / "scenarios" / "heading_step.toml"
+    plain = tmp_path / "plain.toml"
+    plain.write_text(f'scenarios = ["{step}"]\nmetric = "heading_overshoot_pct"\n')
+    light = tmp_path / "light.toml"
+    light.write_text(f'scenarios = ["{step}"]\nmetric = "heading_overshoot_pct"\n'
+                     'boat = "boats/light.toml"\n'  # found in configs/
+                     "[[sets]]\nHDG_KP = 3.0\n[[sets]]\nHDG_KP = 1.4\nHDG_KD = 2.2\n"
+                     .replace("HDG_KP = 3.0", "HDG_KP = 3.0\nHDG_KD = 0.3"))  # fmt: skip
+    base = load_sweep(plain)
+    sweep = load_sweep(light)
+    assert base.boat is None and sweep.boat == ROOT / "configs" / "boats" / "light.toml"
+    (default_job,) = expand(base)
+    jobs = expand(sweep)
+    assert [job.values for job in jobs] == [
+        {"HDG_KP": 3.0, "HDG_KD": 0.3}, {"HDG_KP": 1.4, "HDG_KD": 2.2}
+    ]
+    assert jobs[0].boat_toml == sweep.boat.read_text(encoding="utf-8")
+    assert jobs[0].job_id != default_job.job_id  # another boat: another job
+    default_row = run_job(default_job, base, "inprocess")
+    light_row = run_job(jobs[0], sweep, "inprocess")
+    assert default_row["status"] == light_row["status"] == "ok"
+    assert default_row["heading_overshoot_pct"] < 5.0 < 10.0 < light_row["heading_overshoot_pct"]
+    tuned_row = run_job(jobs[1], sweep, "inprocess")
+    assert tuned_row["heading_overshoot_pct"] < light_row["heading_overshoot_pct"]
 
 
 def test_sitl_batch_imports_nothing_of_the_autopilot() -> None:

@@ -146,21 +146,26 @@ def test_the_installed_copy_flies_as_the_repository(
 def test_the_installed_copys_sweeps_find_their_scenarios_in_the_package(
     installed: Path, tmp_path: Path
 ) -> None:
-    """A shipped sweep names `configs/scenarios/...`: in an installed copy that is the
-    package's drivers/configs/ (harness/sweep.py), wherever the command runs."""
+    """A shipped sweep names `configs/scenarios/...` (and `configs/boats/...`): in an
+    installed copy that is the package's drivers/configs/ (harness/sweep.py), wherever the
+    command runs."""
     code = (
         "import pathlib, drivers.defaults as d\n"
         "from harness.sweep import load_sweep\n"
         "from harness.jobs import expand\n"
         "for p in sorted((d.INSTALLED_CONFIGS / 'sweeps').glob('*.toml')):\n"
         "    s = load_sweep(p)\n"
-        "    print(p.name, len(expand(s)), s.scenarios[0][1].relative_to(d.INSTALLED_CONFIGS))\n"
+        "    boat = s.boat.relative_to(d.INSTALLED_CONFIGS) if s.boat else None\n"
+        "    scenario = s.scenarios[0][1].relative_to(d.INSTALLED_CONFIGS)\n"
+        "    print(p.name, len(expand(s)), scenario, boat)\n"
     )
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     proc = subprocess.run([str(installed), "-c", code], cwd=tmp_path, capture_output=True,
                           text=True, timeout=120, env=env)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.splitlines() == [
-        "heading_gains.toml 96 scenarios/square.toml",
-        "robustness.toml 144 scenarios/square.toml",
+        "heading_gains.toml 96 scenarios/square.toml None",
+        "robustness.toml 144 scenarios/square.toml None",
+        "tuned_heavy.toml 36 scenarios/heading_step.toml boats/heavy.toml",
+        "tuned_light.toml 36 scenarios/heading_step.toml boats/light.toml",
     ]

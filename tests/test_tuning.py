@@ -8,6 +8,7 @@ Costs about 5 s.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 import subprocess
@@ -174,6 +175,49 @@ def test_the_designed_loops_meet_their_targets_in_python_controls_step_response(
             gm, pm, *_ = control.stability_margins(loop)
         assert pm >= targets.phase_margin_deg_min
         assert abs(20 * math.log10(gm)) >= targets.gain_margin_db_min
+
+
+def test_the_heading_design_holds_a_load_and_states_its_sensitivity_peak() -> None:
+    """The load target (design rule 4). On a lively plant (K 1.0 rad/s, T 0.8 s) the
+    steps alone are met best by soft gains (a large step is ramp-limited) that a steady
+    yaw moment of a tenth of the nozzle pushes 3 deg off; with the load target the gains
+    are stiffer and hold it within 2 deg, and each stated figure is what python-control
+    says of the loop: the load step's peak error on G / (1 + C G), and Ms = 1 / min |1 + L|
+    on the unit circle, at most the target. The light boat's plant at 1.5 m/s (K 1.9,
+    T 1.57 s), whose 90 deg step allows no gains that stiff, gets the stiffest admissible
+    ones, with the shortfall said. Cost: about 5 s (the steps of three designs)."""
+    settings = TuneSettings()
+    targets = settings.heading_targets()
+    lively = Plant(1.0, 0.8, 0.0, True, "design")
+    steps = settings.heading_steps(lively)  # the 90 and 20 deg steps through the loop
+    soft = design_loop([lively], FORM_POSITIONAL, TS, dataclasses.replace(
+        targets, load_error_max=math.inf), steps)  # fmt: skip
+    held = design_loop([lively], FORM_POSITIONAL, TS, targets, steps)
+    assert held.met, held.reasons
+    assert held.design.load_error_peak <= targets.load_error_max < soft.design.load_error_peak
+    assert held.gains.kp > soft.gains.kp
+    plant_z = discrete_plant(lively, TS)
+    _, _, loop = closed_loop(FORM_POSITIONAL, held.gains, plant_z, TS)
+    t = np.arange(round(30.0 / TS) + 1) * TS
+    load = control.forced_response(control.feedback(plant_z, _controller(held.gains)), t,
+                                   np.full(t.size, targets.load_step)).outputs  # fmt: skip
+    assert float(np.max(np.abs(load))) == pytest.approx(held.design.load_error_peak, rel=1e-6)
+    w = np.linspace(1e-3, math.pi / TS, 20000)
+    ms = float(np.max(np.abs(control.feedback(1, loop).frequency_response(w).complex)))
+    assert ms == pytest.approx(held.design.sensitivity_peak, rel=0.02)
+    assert ms <= targets.sensitivity_peak_max
+    light = Plant(1.9, 1.57, 0.0, True, "design")
+    stiffest = design_loop([light], FORM_POSITIONAL, TS, targets, settings.heading_steps(light))
+    assert stiffest.admissible and not stiffest.met
+    assert any("load step" in r and "no stiffer loop" in r for r in stiffest.reasons)
+    assert stiffest.design.load_error_peak > targets.load_error_max
+
+
+def _controller(gains: Gains) -> control.TransferFunction:
+    """C(z) of eq. (29), the positional PID, as a transfer function."""
+    kd_ts = gains.kd / TS
+    num = [gains.kp + kd_ts, gains.ki * TS - gains.kp - 2.0 * kd_ts, kd_ts]
+    return control.tf(num, [1.0, -1.0, 0.0], TS)
 
 
 @pytest.mark.parametrize("form", [FORM_POSITIONAL, FORM_VELOCITY])

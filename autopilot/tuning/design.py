@@ -32,7 +32,11 @@ The rule that places the gains:
 2. a candidate is admissible when its gains lie within the parameters' ranges
    and, on the discrete loop of every plant given (the design speed's and the
    other identified speeds'), all poles lie inside the unit circle, the phase
-   margin and the gain margin are at least the targets, and for a reference
+   margin, the gain margin and the sensitivity peak Ms (the largest
+   |1 / (1 + L)| on the unit circle, python-control's stability margin
+   inverted: one figure that bounds how much any disturbance or model error is
+   amplified, Ms <= 1.7 giving at least 7.3 dB and 34 deg whatever L's shape)
+   meet the targets, and for a reference
    step of `reference_step` (ramped at `reference_slew`, as the heading loop
    ramps its setpoint) the controller's output stays within its limit and its
    rate limit; on the design plant the step response also overshoots at most
@@ -42,7 +46,18 @@ The rule that places the gains:
    the PID's anti-windup, all of which the linear loop leaves out) must
    overshoot by at most their own targets, on every plant (one set of gains
    flies at every speed);
-4. of the admissible candidates (tau_c on a log grid, f in TI_FACTORS, g in
+4. the load target: a step of `load_step` added to the controller's output (a
+   steady disturbance in the actuator's units: for the heading a yaw moment
+   the nozzle must hold) may leave an error of at most `load_error_max` on
+   any plant (the peak of d -> y = G / (1 + C G)). A reference step alone
+   does not ask for stiffness: a large step is slew- and ramp-limited, so the
+   gentlest gains settle it as fast as any, and a boat that turns fast per
+   unit of nozzle would get gains too soft to hold it against the wind. The
+   choice below is made among the admissible candidates that meet the load
+   target; when none does, the stiffest admissible one (the smallest load
+   error) is chosen and the shortfall is said with the gains, as a settling
+   time the boat cannot reach is;
+5. of the candidates (tau_c on a log grid, f in TI_FACTORS, g in
    TD_FACTORS), those settling (2 % band) within NEAR_OPTIMAL of the fastest
    tie, and the gentlest of them (the largest tau_c) is chosen; or, with
    `Targets.gentlest` (the speed loop, under guidance loops slower than it),
@@ -82,7 +97,7 @@ TI_FACTORS = {
     (FORM_POSITIONAL, False): (0.5, 1.0, 2.0, 4.0),
     (FORM_VELOCITY, False): (0.5, 1.0, 2.0, 4.0),
 }
-TD_FACTORS = (0.25, 0.5, 1.0, 2.0)  # the heading's derivative time as multiples of T
+TD_FACTORS = (0.25, 0.5, 1.0)  # the heading's derivative time as multiples of T
 TAU_C_GRID_POINTS = 20
 TAU_C_MAX_S = 30.0
 SETTLING_BAND = 0.02

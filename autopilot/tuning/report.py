@@ -109,6 +109,8 @@ def _prediction(p: Prediction) -> dict[str, Any]:
         "phase_margin_deg": _num(p.phase_margin_deg, 1),
         "output_peak": _num(p.output_peak, 3),
         "output_rate_peak": _num(p.output_rate_peak, 3),
+        "sensitivity_peak": _num(p.sensitivity_peak, 3),
+        "load_error_peak": _num(p.load_error_peak, 5),
     }
 
 
@@ -134,6 +136,9 @@ def design_json(d: LoopDesign) -> dict[str, Any]:
             "output_rate_limit": _num(t.output_rate_limit),
             "reference_step": _num(t.reference_step, 5),
             "reference_slew": _num(t.reference_slew, 5),
+            "sensitivity_peak_max": _num(t.sensitivity_peak_max),
+            "load_step": _num(t.load_step, 5),
+            "load_error_max": _num(t.load_error_max, 5),
         },
         "met": d.met,
         "admissible": d.admissible,
@@ -184,8 +189,14 @@ def _loop_lines(name: str, d: LoopDesign) -> list[str]:
         f"  predicted at {p.label}: overshoot {p.overshoot_pct:.1f} % (target <= "
         f"{d.targets.overshoot_pct_max:g}), settling {p.settling_time_s:.2f} s (target <= "
         f"{d.targets.settling_s_max:g}), phase margin {p.phase_margin_deg:.0f} deg, gain margin "
-        f"{p.gain_margin_db:.1f} dB, poles |z| <= {max(abs(z) for z in p.poles):.4f}",
+        f"{p.gain_margin_db:.1f} dB, Ms {p.sensitivity_peak:.2f}, poles |z| <= "
+        f"{max(abs(z) for z in p.poles):.4f}",
     ]
+    if d.targets.load_step:
+        lines.append(
+            f"  a load step of {d.targets.load_step:g} at the output: peak error "
+            f"{p.load_error_peak:.3g} (target <= {d.targets.load_error_max:.3g})"
+        )
     for run in d.steps:
         lines.append(
             f"  {run.label}: overshoot {run.overshoot_pct:.1f} %, settling "
@@ -195,7 +206,7 @@ def _loop_lines(name: str, d: LoopDesign) -> list[str]:
         lines.append(
             f"  at {other.label}: overshoot {other.overshoot_pct:.1f} %, settling "
             f"{other.settling_time_s:.2f} s, phase margin {other.phase_margin_deg:.0f} deg, gain "
-            f"margin {other.gain_margin_db:.1f} dB"
+            f"margin {other.gain_margin_db:.1f} dB, Ms {other.sensitivity_peak:.2f}"
         )
     return lines
 
