@@ -226,7 +226,7 @@ def test_resume_after_a_kill_runs_only_the_missing_jobs_with_the_same_metrics(
          "random.gps.noise_m.min: must be >= 0.0"),
         ('boat = "nowhere.toml"\n', "boat: nowhere.toml: no such file"),
         ("boat = 3\n", "boat: must be a boat config file"),
-        ('boat = "bad_boat.toml"\n', "boat: hull.mass_kg: must be > 0.0"),
+        ('boat = "bad_boat.toml"\n', "bad_boat.toml: hull.mass_kg: must be > 0.0"),
         ("[[sets]]\nHDG_KP = 3.0\n[[sets]]\nHDG_KD = 0.3\n",
          "sets[1]: names HDG_KD, not the first set's HDG_KP"),
         ("[[sets]]\nwind_speed_mps = 3.0\n", "sets[0].wind_speed_mps: only autopilot parameters"),
