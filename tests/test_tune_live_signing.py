@@ -1,6 +1,7 @@
 """The live tune on a link that requires MAVLink signing: `--signing-key FILE` (issue 15).
 
-The real autopilot and simulator (the default boat at 10x) with the ground-station
+The real autopilot and simulator (the default boat in real time: nothing here needs it
+faster, and a faster one would load the machine for nothing) with the ground-station
 link in `[links] signed` and the key given with the autopilot's own
 `--signing-key`, so the vehicle signs what it sends there and drops what is not
 signed with its key (but heartbeats). `python -m autopilot.tune --connect` with
@@ -54,7 +55,7 @@ def test_the_live_tune_signs_for_a_link_that_requires_it(tmp_path: Path) -> None
     url = f"udpin:127.0.0.1:{port}"
     config = QUICK_WATCHDOG_TOML.replace("[links]\n", f'[links]\nsigned = ["{url}"]\n')
     with Boat(
-        tmp_path / "boat", [url], speedup=10.0, config_text=config,
+        tmp_path / "boat", [url], speedup=1.0, config_text=config,
         autopilot_args=["--signing-key", str(key_file)],
     ):  # fmt: skip
         signed = tune(port, tmp_path, "signed", "--signing-key", str(key_file))
