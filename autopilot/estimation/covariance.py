@@ -47,6 +47,23 @@ DIM_X = 8
 
 
 @_compiled
+def _left_multiply_f(
+    src: np.ndarray, dst: np.ndarray,
+    dt: float, dvn: float, dve: float, c: float, s: float,
+) -> None:  # fmt: skip
+    """dst = F src for `propagate`'s F, column by column: each row of F has at most three
+    entries off the diagonal. Given transposed views it is dst = src F^T."""
+    for m in range(DIM_X):
+        for i in range(DIM_X):
+            dst[i, m] = src[i, m]
+        dst[N, m] += dt * src[VN, m]
+        dst[E, m] += dt * src[VE, m]
+        dst[YAW, m] -= dt * src[BG, m]
+        dst[VN, m] += -dve * src[YAW, m] - c * src[BAX, m] + s * src[BAY, m]
+        dst[VE, m] += dvn * src[YAW, m] - s * src[BAX, m] - c * src[BAY, m]
+
+
+@_compiled
 def propagate(
     P: np.ndarray, A: np.ndarray, Q: np.ndarray,
     dt: float, dvn: float, dve: float, c: float, s: float,
@@ -55,24 +72,9 @@ def propagate(
     the identity but for F[N, VN] = F[E, VE] = dt, F[YAW, BG] = -dt, F[VN, YAW] = -dve,
     F[VE, YAW] = dvn, F[VN, BAX] = -c, F[VN, BAY] = s, F[VE, BAX] = -s, F[VE, BAY] = -c.
     `A` is scratch (8x8), for F P."""
-    # A = F P, row by row: each row of F has at most three entries off the diagonal.
+    _left_multiply_f(P, A, dt, dvn, dve, c, s)  # A = F P
+    _left_multiply_f(A.T, P.T, dt, dvn, dve, c, s)  # P = A F^T, as P^T = F A^T
     for m in range(DIM_X):
-        for i in range(DIM_X):
-            A[i, m] = P[i, m]
-        A[N, m] += dt * P[VN, m]
-        A[E, m] += dt * P[VE, m]
-        A[YAW, m] -= dt * P[BG, m]
-        A[VN, m] += -dve * P[YAW, m] - c * P[BAX, m] + s * P[BAY, m]
-        A[VE, m] += dvn * P[YAW, m] - s * P[BAX, m] - c * P[BAY, m]
-    # P = A F^T + Q, column by column likewise.
-    for m in range(DIM_X):
-        for j in range(DIM_X):
-            P[m, j] = A[m, j]
-        P[m, N] += dt * A[m, VN]
-        P[m, E] += dt * A[m, VE]
-        P[m, YAW] -= dt * A[m, BG]
-        P[m, VN] += -dve * A[m, YAW] - c * A[m, BAX] + s * A[m, BAY]
-        P[m, VE] += dvn * A[m, YAW] - s * A[m, BAX] - c * A[m, BAY]
         for j in range(DIM_X):
             P[m, j] += Q[m, j]
 

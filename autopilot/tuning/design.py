@@ -278,18 +278,21 @@ def _pid_polynomial(gains: Gains, ts: float) -> np.ndarray:
     return np.array([gains.kp + kd_ts, gains.ki * ts - gains.kp - 2.0 * kd_ts, kd_ts])
 
 
+def _controller_polynomials(gains: Gains, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """C(z)'s numerator and denominator: N_C over z (z - 1)."""
+    if gains.ki == 0.0:
+        # Without an integral N_C has the root z = 1 too; cancelled here, or it would stay
+        # in the closed loop as a pole on the unit circle that no input reaches.
+        return np.array([gains.kp + gains.kd / ts, -gains.kd / ts]), np.array([1.0, 0.0])
+    return _pid_polynomial(gains, ts), np.array([1.0, -1.0, 0.0])
+
+
 def closed_loop(
     form: int, gains: Gains, plant_z: control.TransferFunction, ts: float
 ) -> tuple[control.TransferFunction, control.TransferFunction, control.TransferFunction]:
     """(r -> y, r -> m, L = C G) of the loop in `form` around a discrete plant."""
     num_g, den_g = (np.atleast_1d(np.squeeze(x)) for x in control.tfdata(plant_z))
-    num_c = _pid_polynomial(gains, ts)
-    den_c = np.array([1.0, -1.0, 0.0])
-    if gains.ki == 0.0:
-        # Without an integral N_C has the root z = 1 too; cancelled here, or it would stay
-        # in the closed loop as a pole on the unit circle that no input reaches.
-        num_c = np.array([gains.kp + gains.kd / ts, -gains.kd / ts])
-        den_c = np.array([1.0, 0.0])
+    num_c, den_c = _controller_polynomials(gains, ts)
     char = np.polyadd(np.polymul(den_c, den_g), np.polymul(num_c, num_g))
     if form == FORM_POSITIONAL:
         ref_num = num_c  # r enters through C itself
@@ -311,11 +314,7 @@ def load_response(
     """d -> y for a disturbance d added to the controller's output (a load: the wind's
     yaw moment in nozzle units), G / (1 + C G), the same in either form."""
     num_g, den_g = (np.atleast_1d(np.squeeze(x)) for x in control.tfdata(plant_z))
-    num_c = _pid_polynomial(gains, ts)
-    den_c = np.array([1.0, -1.0, 0.0])
-    if gains.ki == 0.0:
-        num_c = np.array([gains.kp + gains.kd / ts, -gains.kd / ts])
-        den_c = np.array([1.0, 0.0])
+    num_c, den_c = _controller_polynomials(gains, ts)
     char = np.polyadd(np.polymul(den_c, den_g), np.polymul(num_c, num_g))
     return control.tf(np.polymul(den_c, num_g), char, ts)
 
